@@ -34,10 +34,13 @@ What differs from RK-MPC as printed (``rkmpc-paper``), and why:
    :mod:`rkmpc_bench.controllers.terminal`): a robust-invariant ellipsoid from
    an LMI solved once offline; the terminal constraint is tightened by the
    tube in the ellipsoid's norm. ``terminal="none"`` (default) omits it.
-7. **Always an answer.** When the robust problem is infeasible the same
-   problem is re-solved with other slack bounds (one canonicalised problem,
-   the bounds and penalties are ``Parameter`` s), in the order given by
-   ``fallback_layers``, and ``fallback`` names the layer that acted:
+7. **Always an answer.** When the robust problem is infeasible, the
+   problem of the next layer is solved, in the order given by
+   ``fallback_layers``, and ``fallback`` names the layer that acted. Each
+   layer is its own problem, built and canonicalised once, sharing the
+   ``Parameter`` s (a layer holds only the variables and constraints it
+   needs: no slack variables pinned to zero, which an interior-point solver
+   pays for in every iteration):
 
    ==============  ==========================================================
    ``""``          tube constraints hard at every step (the robust problem)
@@ -74,18 +77,42 @@ import cvxpy as cp
 import numpy as np
 import scipy.linalg
 
-from rkmpc_bench.koopman import RIDGE_GRID, amplifies, lipschitz_lower_bound, steady_state, validated_lipschitz
+from dataclasses import dataclass, field
+
+from rkmpc_bench.koopman import (RIDGE_GRID, amplifies, free_response, lipschitz_lower_bound, prediction_matrix,
+                                 steady_state, validated_lipschitz)
 
 from .base import StepStats
 from .mpc import KoopmanMPC, assign, matrix_sqrt
 from .tube import one_step_covered, tube_matrices
 
-__all__ = ["RobustKoopmanMPC", "FALLBACK_LAYERS"]
+__all__ = ["RobustKoopmanMPC", "FALLBACK_LAYERS", "FORMULATIONS", "LayerProblem"]
 
 #: The slack layers tried in order when the robust problem is infeasible.
 FALLBACK_LAYERS = ("", "soft-tube", "nominal", "soft")
 
-_BIG = 1e4  # slack bound of a softened constraint (state units); far above any violation seen
+#: How the surrogate trajectory enters the problems (see ``RobustKoopmanMPC._surrogate``).
+FORMULATIONS = ("condensed", "sparse")
+
+
+@dataclass
+class LayerProblem:
+    """The problem of one layer (item 7 of the module docstring), built once.
+
+    ``U`` is the input plan, ``S`` the surrogate trajectory (a variable with
+    ``formulation="sparse"``, an expression of ``U`` with ``"condensed"``),
+    ``s`` the distances to the data points (``None`` in layers without the
+    tube), ``slacks`` the slack variables of the softened constraints and
+    ``aux`` the auxiliary variables of polyhedral norm bounds (``rkmpc-qp``).
+    """
+
+    layer: str
+    problem: cp.Problem
+    U: cp.Variable
+    S: object
+    s: cp.Variable | None
+    slacks: list = field(default_factory=list)
+    aux: list = field(default_factory=list)
 
 
 class RobustKoopmanMPC(KoopmanMPC):
@@ -114,6 +141,13 @@ class RobustKoopmanMPC(KoopmanMPC):
     online_ridge : {"adaptive", "fixed"}
         With ``online="refit"``: re-apply the ridge rule to every refit
         (``"adaptive"``, the ridge only grows) or keep the offline ridge.
+    formulation : {"condensed", "sparse"}
+        ``"condensed"`` (default) eliminates the surrogate states,
+        ``vec(S) = free + pred vec(U)`` (:func:`rkmpc_bench.koopman.prediction_matrix`,
+        :func:`rkmpc_bench.koopman.free_response`); ``"sparse"`` keeps them as
+        variables with (10) as equality constraints, as printed. The same
+        problem either way (tests compare the plans); the condensed one has
+        about a quarter of the variables and solves faster.
     """
 
     name = "rkmpc"
@@ -123,7 +157,8 @@ class RobustKoopmanMPC(KoopmanMPC):
                  lipschitz: str = "lower", lipschitz_factor: float | None = None, online: str = "refit",
                  offset_free: bool = True, terminal: str = "none", slack_penalty: float = 1e4,
                  online_ridge: str = "adaptive", tube_penalty: float | None = None, online_lipschitz: bool = True,
-                 fallback_layers=("nominal", "soft"), relative=(), fast: bool = True):
+                 fallback_layers=("nominal", "soft"), relative=(), fast: bool = True,
+                 formulation: str = "condensed"):
         super().__init__(d_x=d_x, d_u=d_u, ridge=ridge, history=history, horizon=horizon, Q=Q, R=R,
                          solver=solver, solver_options=solver_options, relative=relative, fast=fast)
         if lipschitz not in ("lower", "scaled", "validated"):
@@ -146,6 +181,9 @@ class RobustKoopmanMPC(KoopmanMPC):
         if any(layer not in FALLBACK_LAYERS[1:] for layer in layers) or len(set(layers)) != len(layers):
             raise ValueError(f"fallback_layers: expected distinct names from {list(FALLBACK_LAYERS[1:])}, got {fallback_layers!r}")
         self.fallback_layers = layers
+        if formulation not in FORMULATIONS:
+            raise ValueError(f"formulation: expected one of {list(FORMULATIONS)}, got {formulation!r}")
+        self.formulation = formulation
         self.online_ridge = online_ridge
         self.tube_penalty = float(slack_penalty if tube_penalty is None else tube_penalty)
         self.online_lipschitz = bool(online_lipschitz)
@@ -185,74 +223,119 @@ class RobustKoopmanMPC(KoopmanMPC):
         self.terminal_time_s_ = float(ell.solve_time_s)
 
     def _build(self, task) -> None:
+        """Build one problem per layer (item 7), once, sharing every ``Parameter``."""
         m = self.model_
         N, n_in = m.B_.shape
         n, T = m.C_.shape[0], self.horizon
-        C, E = m.C_, m.E_
-        P, q, H, g = task.P, task.q, task.H, task.g
-        n_s = P.shape[0]
-        Qh, Rh = matrix_sqrt(self.Q_), matrix_sqrt(self.R_)
         refit = self.online == "refit"
-        self.A_par_ = cp.Parameter((N, N), name="A") if refit else None
-        self.B_par_ = cp.Parameter((N, n_in), name="B") if refit else None
-        A = self.A_par_ if refit else m.A_
-        B = self.B_par_ if refit else m.B_
+        condensed = self.formulation == "condensed"
+        self.A_par_ = cp.Parameter((N, N), name="A") if refit and not condensed else None
+        self.B_par_ = cp.Parameter((N, n_in), name="B") if refit and not condensed else None
+        # condensed (S eliminated): vec(S) = free + pred vec(U), both refreshed in numpy (see _surrogate)
+        self.free_ = cp.Parameter(N * (T + 1), name="free_response") if condensed else None
+        self.pred_ = cp.Parameter((N * (T + 1), n_in * T), name="prediction") if condensed else None
         self.psi0_ = cp.Parameter(N, name="psi0")
         self.x_ref_ = cp.Parameter((n, T), name="x_ref")
         self.u_ref_ = cp.Parameter((n_in, T), name="u_ref")
         self.psi_tr_ = cp.Parameter((N, T), name="psi_tr")
         self.u_tr_ = cp.Parameter((n_in, T), name="u_tr")
         self.eps_sur_ = cp.Parameter((n, T), name="eps_sur")
-        self.W_ = cp.Parameter((max(n_s, 1) * T, T), nonneg=True, name="tube_W")
-        self.b_first_ = cp.Parameter(nonneg=True, name="tube_slack_bound_first")
-        self.b_later_ = cp.Parameter(nonneg=True, name="tube_slack_bound_later")
-        self.b_nom_ = cp.Parameter(nonneg=True, name="nominal_slack_bound")
-        self.rho_tube_ = cp.Parameter(nonneg=True, name="tube_penalty")
-        self.rho_nom_ = cp.Parameter(nonneg=True, name="nominal_penalty")
-        U = cp.Variable((n_in, T), name="u")
+        self.W_ = cp.Parameter((max(task.P.shape[0], 1) * T, T), nonneg=True, name="tube_W")
+        self.psi_st_ = cp.Parameter(N, name="psi_st")
+        if self.terminal_feasible_:
+            self.Wterm_ = cp.Parameter(T, nonneg=True, name="terminal_W")
+        self.layers_ = {layer: self._layer_problem(layer, task) for layer in ("",) + self.fallback_layers}
+        robust = self.layers_[""]
+        self.problem_ = robust.problem            # the robust problem (18) as corrected here
+        self.U_, self.S_, self.s_ = robust.U, robust.S, robust.s
+
+    def _problems(self) -> list:
+        return [lp.problem for lp in self.layers_.values()]
+
+    def _surrogate(self, U) -> tuple:
+        """Surrogate trajectory (10) as an expression of ``U``, and the constraints it needs.
+
+        ``formulation="sparse"``: a variable ``S`` with the model as equality
+        constraints, as printed. ``"condensed"``: ``S`` eliminated,
+        ``vec(S) = free + pred vec(U)`` with the free response
+        ``free_0 = psi0``, ``free_(t+1) = A free_t + E eps_t^sur`` and
+        ``pred``'s block ``(t+1, j) = A^(t-j) B`` for ``j <= t`` (zero
+        otherwise) -- the same affine map, so the same problem in fewer
+        variables (tested: same plans to solver tolerance).
+        """
+        m = self.model_
+        N, T = m.B_.shape[0], self.horizon
+        if self.formulation == "condensed":
+            return cp.reshape(self.free_ + self.pred_ @ cp.vec(U, order="F"), (N, T + 1), order="F"), []
+        A = self.A_par_ if self.A_par_ is not None else m.A_
+        B = self.B_par_ if self.B_par_ is not None else m.B_
         S = cp.Variable((N, T + 1), name="psi_sur")
-        s = cp.Variable(T, nonneg=True, name="s")                            # distances to the data points
-        cons = [
-            S[:, 0] == self.psi0_,
-            S[:, 1:] == A @ S[:, :-1] + B @ U + E @ self.eps_sur_,           # surrogate (10)
-            H @ U <= np.tile(g[:, None], (1, T)),
-            s >= cp.norm(cp.vstack([S[:, :-1] - self.psi_tr_, U - self.u_tr_]), 2, axis=0),
-        ]
+        return S, [S[:, 0] == self.psi0_, S[:, 1:] == A @ S[:, :-1] + B @ U + m.E_ @ self.eps_sur_]
+
+    def _distance_constraints(self, D, s) -> tuple[list, list]:
+        """``s_j >= ||d_j||_2`` for the columns ``d_j`` of ``D`` (one SOC each); ``(constraints, aux variables)``."""
+        return [s >= cp.norm(D, 2, axis=0)], []
+
+    def _distance_bound(self, dpsi, du) -> np.ndarray:
+        """The least ``s`` the distance constraints admit for a plan: ``||d_j||_2`` (numpy)."""
+        return np.linalg.norm(np.vstack([dpsi, du]), axis=0)
+
+    def _terminal_bound(self, v) -> tuple:
+        """An expression ``>= ||v||_2`` (here the norm itself), its constraints and aux variables."""
+        return cp.norm(v, 2), [], []
+
+    def _layer_problem(self, layer: str, task) -> "LayerProblem":
+        """The problem of one layer (module docstring, item 7); constraints per layer, nothing switched by bounds."""
+        m = self.model_
+        n_in, T = m.B_.shape[1], self.horizon
+        C, P, q, H, g = m.C_, task.P, task.q, task.H, task.g
+        n_s = P.shape[0]
+        Qh, Rh = matrix_sqrt(self.Q_), matrix_sqrt(self.R_)
+        U = cp.Variable((n_in, T), name="u")
+        S, cons = self._surrogate(U)
+        cons.append(H @ U <= np.tile(g[:, None], (1, T)))
         cost = cp.sum_squares(Qh @ (C @ S[:, 1:] - self.x_ref_)) + cp.sum_squares(Rh @ (U - self.u_ref_))
-        self.Gamma_expr_ = None
-        self.slack_vars_ = []
+        tube = layer in ("", "soft-tube") and (n_s > 0 or bool(self.terminal_feasible_))
+        s, slacks, aux = None, [], []
+        if tube:
+            s = cp.Variable(T, nonneg=True, name="s")                        # distances to the data points
+            c_d, aux = self._distance_constraints(cp.vstack([S[:, :-1] - self.psi_tr_, U - self.u_tr_]), s)
+            cons += c_d
         if n_s:
-            Gamma = cp.reshape(self.W_ @ s, (n_s, T), order="F")              # back-offs (tube module)
-            sig = cp.Variable((n_s, T), nonneg=True, name="tube_slack")
-            nu = cp.Variable((n_s, T), nonneg=True, name="nominal_slack")
             X = P @ C @ S[:, 1:]
             qT = np.tile(q[:, None], (1, T))
-            cons += [
-                X + Gamma <= qT + sig,                                        # tightened (12)
-                X <= qT + nu,                                                 # untightened (6e)
-                sig[:, :1] <= self.b_first_,
-                nu <= self.b_nom_,
-            ]
-            if T > 1:
-                cons.append(sig[:, 1:] <= self.b_later_)
-            cost = cost + self.rho_tube_ * cp.sum(sig) + self.rho_nom_ * cp.sum(nu)
-            self.Gamma_expr_ = Gamma
-            self.slack_vars_ = [sig, nu]
-        self.psi_st_ = cp.Parameter(N, name="psi_st")
-        self.terminal_tight_ = cp.Parameter(nonneg=True, name="terminal_tightening")
-        if self.terminal_feasible_:
-            Ph = self.terminal_set_.sqrt_P()
+            Gamma = cp.reshape(self.W_ @ s, (n_s, T), order="F") if tube else None  # back-offs (tube module)
+            if layer == "":
+                cons.append(X + Gamma <= qT)                                  # tightened (12), hard
+            elif layer == "soft-tube":
+                cons += [X <= qT, X[:, :1] + Gamma[:, :1] <= qT[:, :1]]       # untightened and first step hard
+                if T > 1:
+                    sig = cp.Variable((n_s, T - 1), nonneg=True, name="tube_slack")
+                    cons.append(X[:, 1:] + Gamma[:, 1:] <= qT[:, 1:] + sig)
+                    cost = cost + self.tube_penalty * cp.sum(sig)
+                    slacks.append(sig)
+            elif layer == "nominal":
+                cons.append(X <= qT)                                          # untightened (6e), hard
+            else:                                                             # soft: exact L1 penalty
+                nu = cp.Variable((n_s, T), nonneg=True, name="nominal_slack")
+                cons.append(X <= qT + nu)
+                cost = cost + self.slack_penalty * cp.sum(nu)
+                slacks.append(nu)
+        if tube and self.terminal_feasible_:
             # ||P^(1/2)(Psi_T - psi_st)|| <= ||P^(1/2)(S_T - psi_st)|| + sum_j ||P^(1/2) A^(T-1-j) E|| beta_j <= 1
-            self.Wterm_ = cp.Parameter(T, nonneg=True, name="terminal_W")
-            sig_T = cp.Variable(nonneg=True, name="terminal_slack")
-            cons += [cp.norm(Ph @ (S[:, T] - self.psi_st_)) + self.Wterm_ @ s <= 1.0 + sig_T,
-                     sig_T <= self.b_later_]  # hard in the robust problem, dropped with the tube
-            cost = cost + self.rho_tube_ * sig_T
-            self.slack_vars_.append(sig_T)
-        self.problem_ = cp.Problem(cp.Minimize(cost), cons)
-        assert self.problem_.is_dcp(dpp=True)
-        self.U_, self.S_, self.s_ = U, S, s
-        self._set_layer("")
+            bound, c_t, aux_t = self._terminal_bound(self.terminal_set_.sqrt_P() @ (S[:, T] - self.psi_st_))
+            cons += c_t
+            aux += aux_t
+            if layer == "":
+                cons.append(bound + self.Wterm_ @ s <= 1.0)
+            else:
+                sig_T = cp.Variable(nonneg=True, name="terminal_slack")
+                cons.append(bound + self.Wterm_ @ s <= 1.0 + sig_T)
+                cost = cost + self.tube_penalty * sig_T
+                slacks.append(sig_T)
+        problem = cp.Problem(cp.Minimize(cost), cons)
+        assert problem.is_dcp(dpp=True)
+        return LayerProblem(layer, problem, U, S, s, slacks, aux)
 
     # ---------------------------------------------------------------- online
     def _reset_extra(self, task) -> None:
@@ -276,24 +359,34 @@ class RobustKoopmanMPC(KoopmanMPC):
         self.online_points_ = 0
         self._refresh_model()
 
+    def _assembled(self) -> tuple[np.ndarray, np.ndarray]:
+        """The current lifted ``(A, B)`` from ``(A_data, B_data)``, assembled once per model change."""
+        key = (id(self.A_data_), id(self.B_data_))
+        if getattr(self, "_assembled_key", None) != key:
+            A, B, _ = self.lifting_.assemble(self.A_data_, self.B_data_)
+            self._assembled_AB, self._assembled_key = (A, B), key
+        return self._assembled_AB
+
     def _A_full(self) -> np.ndarray:
-        return self.lifting_.assemble(self.A_data_, self.B_data_)[0]
+        return self._assembled()[0]
 
     def _B_full(self) -> np.ndarray:
-        return self.lifting_.assemble(self.A_data_, self.B_data_)[1]
+        return self._assembled()[1]
 
     def _refresh_model(self) -> None:
         """Push the current model, tube coefficients and steady state into the parameters."""
-        A = self._A_full()
+        A, B = self._assembled()
         if self.A_par_ is not None:
             assign(self.A_par_, A)
-            assign(self.B_par_, self._B_full())
+            assign(self.B_par_, B)
+        if self.pred_ is not None:
+            self._A_cur = A
+            assign(self.pred_, prediction_matrix(A, B, self.horizon))
         task = self.task_
         rows = task.P @ self.model_.C_ if task.P.shape[0] else np.zeros((1, A.shape[0]))
         tm = tube_matrices(A, self.model_.E_, rows, self.L_, self.horizon)
         self.tube_ = tm
-        self._W_value = tm.W_stacked()  # computed once per model/L change, reused by every layer switch
-        self._W_zero = np.zeros_like(self._W_value)
+        self._W_value = tm.W_stacked()  # computed once per model/L change
         assign(self.W_, self._W_value)
         if self.terminal_feasible_:
             Ph = self.terminal_set_.sqrt_P()
@@ -400,26 +493,6 @@ class RobustKoopmanMPC(KoopmanMPC):
             cur = A @ cur + B @ U[:, t]
         return out, U
 
-    def _set_layer(self, layer: str) -> None:
-        hard, soft = 0.0, _BIG
-        rho = self.slack_penalty
-        settings = {
-            "": (hard, hard, hard, 0.0, 0.0),
-            "soft-tube": (hard, soft, hard, self.tube_penalty, 0.0),
-            "nominal": (soft, soft, hard, 0.0, 0.0),
-            "soft": (soft, soft, soft, 0.0, rho),  # the tube is dropped: only the real constraints count
-        }[layer]
-        for param, val in zip((self.b_first_, self.b_later_, self.b_nom_, self.rho_tube_, self.rho_nom_), settings):
-            assign(param, val)
-        # Layers without the tube drop it outright (zero back-off weights), so a tube that has grown
-        # beyond the slack bound cannot make them infeasible.
-        tube = getattr(self, "tube_", None)
-        if tube is not None:
-            drop = layer in ("nominal", "soft")
-            assign(self.W_, self._W_zero if drop else self._W_value)
-            if self.terminal_feasible_:
-                assign(self.Wterm_, np.zeros_like(self.Wterm_.value) if drop else self._Wterm_value)
-
     def _solve(self, psi):
         if self.psi_ is not None:
             self._observe(psi)
@@ -433,21 +506,25 @@ class RobustKoopmanMPC(KoopmanMPC):
         assign(self.u_tr_, Zp[idx, N:].T)
         assign(self.eps_sur_, self.pool_E_[idx].T)
         assign(self.psi0_, psi)
+        if self.free_ is not None:
+            assign(self.free_, free_response(self._A_full(), self.model_.E_, psi, self.eps_sur_.value).ravel(order="F"))
         t_total, status0 = 0.0, None
         for layer in ("",) + self.fallback_layers:
-            self._set_layer(layer)
-            status, t_solve = self._solve_problem(self.problem_)
+            lp = self.layers_[layer]
+            self._before_solve(lp, psi)
+            status, t_solve = self._solve_problem(lp.problem)
             t_total += t_solve if np.isfinite(t_solve) else 0.0
             status0 = status0 or status
             if self.solved(status):
                 break
         else:
-            self._set_layer("")
             self._last_S = None
             self._prev = None
+            self._answered = None
             return None, StepStats(t_total, status0)
-        self._set_layer("")
-        U, S = self.U_.value.copy(), self.S_.value.copy()
+        self._answered = lp
+        U = np.array(lp.U.value, dtype=float)
+        S = self._surrogate_value(U, lp)
         self._last_S = S
         z0 = np.concatenate([psi, U[:, 0]])
         z0_tr = np.concatenate([self.psi_tr_.value[:, 0], self.u_tr_.value[:, 0]])
@@ -455,15 +532,29 @@ class RobustKoopmanMPC(KoopmanMPC):
         n_s = self.task_.P.shape[0]
         backoffs = np.zeros((self.horizon + 1, n_s))
         slack = 0.0
-        if n_s:
-            backoffs[1:] = np.asarray(self.Gamma_expr_.value).T
-            slack = float(sum(np.sum(v.value) for v in self.slack_vars_))
+        if n_s and lp.s is not None:
+            # the plan's own tube: W s* with the least admissible s* (s has no cost, so the solver's s
+            # may be any larger value; W >= 0 makes W s* <= W s, so the plan meets X + W s* <= q too)
+            s_plan = self._distance_bound(S[:, :-1] - self.psi_tr_.value, U - self.u_tr_.value)
+            backoffs[1:] = (self._W_value @ s_plan).reshape((n_s, self.horizon), order="F").T
+        if lp.slacks:
+            slack = float(sum(np.sum(v.value) for v in lp.slacks))
         planned = (self.model_.C_ @ S).T
         # status: that of the robust problem itself (not of the layer that answered)
-        stats = StepStats(t_total, status0, float(self.problem_.value),
+        stats = StepStats(t_total, status0, float(lp.problem.value),
                           fallback=layer, planned_states=planned, backoffs=backoffs,
                           extra={"slack": slack, "L_eps": self.L_, "layer_status": status})
         return U, stats
+
+    def _before_solve(self, lp: "LayerProblem", psi) -> None:
+        """Hook run before each layer's solve (``rkmpc-qp``: warm start)."""
+
+    def _surrogate_value(self, U, lp: "LayerProblem") -> np.ndarray:
+        """The surrogate trajectory (N, T+1) of the solved plan ``U``, in numpy."""
+        if self.free_ is not None:
+            N, T = self.psi0_.shape[0], self.horizon
+            return (self.free_.value + self.pred_.value @ U.ravel(order="F")).reshape((N, T + 1), order="F")
+        return np.array(lp.S.value, dtype=float)
 
     def run_info(self) -> dict:
         info = super().run_info()

@@ -74,17 +74,13 @@ too; only OSQP warm-starts.
 """
 from __future__ import annotations
 
-import inspect
-
 import cvxpy as cp
 import numpy as np
-from cvxpy.atoms.pnorm import Pnorm
 
 from .fast import FastProblem
-from .mpc import fast_problem
 from .rkmpc import RobustKoopmanMPC
 
-__all__ = ["QPRobustKoopmanMPC", "norm_factor", "FastCvxProblem"]
+__all__ = ["QPRobustKoopmanMPC", "norm_factor"]
 
 NORMS = ("l1", "linf")
 WARM_STARTS = ("shifted", "previous", "none")
@@ -97,33 +93,6 @@ def norm_factor(norm: str, k: int) -> float:
     if norm == "linf":
         return float(np.sqrt(k))
     raise ValueError(f"norm: expected one of {NORMS}, got {norm!r}")
-
-
-class FastCvxProblem(cp.Problem):
-    """A ``cvxpy.Problem`` whose ``solve`` goes through a cached :class:`FastProblem`.
-
-    Lets code that calls ``problem.solve(solver=..., **options)`` and then reads
-    ``status``, ``value``, ``solver_stats`` and the variables' values (as
-    :func:`controllers.mpc.solve_problem` does) use the fast path unchanged.
-    The :class:`FastProblem` is kept in ``problem._fast_problem`` and rebuilt
-    only when the solver or the options change. A solver error raises
-    ``cvxpy.SolverError``, as ``Problem.solve`` does.
-    """
-
-    def solve(self, *args, solver=None, **kwargs):
-        if solver is None:
-            return super().solve(*args, **kwargs)
-        fp = fast_problem(self, solver, kwargs)
-        status, _ = fp.solve()
-        if status == "solver_error":
-            raise cp.SolverError(f"Solver {fp.solver} failed")
-        return self._value
-
-
-
-def _base_accepts(name: str) -> bool:
-    """Whether ``RobustKoopmanMPC`` takes the keyword ``name`` (``fast`` once the base class has it)."""
-    return name in inspect.signature(RobustKoopmanMPC.__init__).parameters
 
 
 class QPRobustKoopmanMPC(RobustKoopmanMPC):
@@ -145,9 +114,7 @@ class QPRobustKoopmanMPC(RobustKoopmanMPC):
 
     def __init__(self, *args, norm: str = "l1", warm_start: str = "shifted", fast: bool = True,
                  solver: str = "OSQP", **kwargs):
-        if _base_accepts("fast"):
-            kwargs["fast"] = fast
-        super().__init__(*args, solver=solver, **kwargs)
+        super().__init__(*args, solver=solver, fast=fast, **kwargs)
         if norm not in NORMS:
             raise ValueError(f"norm: expected one of {list(NORMS)}, got {norm!r}")
         if warm_start not in WARM_STARTS:
@@ -158,82 +125,57 @@ class QPRobustKoopmanMPC(RobustKoopmanMPC):
 
     # ---------------------------------------------------------------- build
     def _build(self, task) -> None:
-        super()._build(task)                       # parameters, variables and the SOCP of rkmpc
-        socp = self.problem_
-        S, U, s = self.S_, self.U_, self.s_
-        N, T = S.shape[0], self.horizon
-        k = N + U.shape[0]
-        D = cp.vstack([S[:, :-1] - self.psi_tr_, U - self.u_tr_])   # d_j, one column per j
-        cons, replaced = [], 0
-        self.dist_aux_ = None
-        self.term_aux_ = None
-        for c in socp.constraints:
-            if not any(issubclass(a, Pnorm) for a in c.atoms()):
-                cons.append(c)
-                continue
-            if any(p is getattr(self, "Wterm_", None) for p in c.parameters()):
-                cons += self._terminal_constraints()
-            else:
-                cons += self._distance_constraints(D, s, k, T)
-            replaced += 1
-        expected = 1 + int(bool(self.terminal_feasible_))
-        if replaced != expected:
-            raise RuntimeError(f"rkmpc-qp: expected {expected} norm constraints in the rkmpc problem, found {replaced}")
-        cls = FastCvxProblem if self.fast else cp.Problem
-        self._socp = socp  # the SOCP it replaces (private: not one of the problems solved)
-        self.problem_ = cls(socp.objective, cons)
-        assert self.problem_.is_dcp(dpp=True)
-        if self.solver == "OSQP" and not self.problem_.is_qp():
-            raise RuntimeError("rkmpc-qp: the problem is not a QP")
-        if self.fast:
-            fast_problem(self.problem_, self.solver, self.solver_options)  # compile now, not in step 0
+        super()._build(task)                       # the layers of rkmpc, with the bounds below
+        for lp in self.layers_.values():
+            if self.solver == "OSQP" and not lp.problem.is_qp():
+                raise RuntimeError(f"rkmpc-qp: the problem of layer {lp.layer!r} is not a QP")
 
-    def _distance_constraints(self, D, s, k, T):
+    def _distance_constraints(self, D, s):
+        k, T = D.shape
         if self.norm == "l1":
             a = cp.Variable((k, T), name="abs_dist")          # a_ij >= |d_ij|
-            self.dist_aux_ = a
-            return [D <= a, -a <= D, s >= cp.sum(a, axis=0)]
+            return [D <= a, -a <= D, s >= cp.sum(a, axis=0)], [a]
         t = cp.Variable(T, name="max_dist")                   # t_j >= ||d_j||_inf
-        self.dist_aux_ = t
         tt = np.ones((k, 1)) @ cp.reshape(t, (1, T), order="C")
-        return [D <= tt, -tt <= D, s >= norm_factor("linf", k) * t]
+        return [D <= tt, -tt <= D, s >= norm_factor("linf", k) * t], [t]
 
-    def _terminal_constraints(self):
-        Ph = self.terminal_set_.sqrt_P()
-        v = Ph @ (self.S_[:, self.horizon] - self.psi_st_)
-        N = Ph.shape[0]
+    def _distance_bound(self, dpsi, du):
+        D = np.vstack([dpsi, du])
+        if self.norm == "l1":
+            return np.abs(D).sum(axis=0)
+        return norm_factor("linf", D.shape[0]) * np.abs(D).max(axis=0)
+
+    def _terminal_bound(self, v):
+        N = v.shape[0]
         if self.norm == "l1":
             b = cp.Variable(N, name="abs_terminal")
-            self.term_aux_ = b
-            return [v <= b, -b <= v, cp.sum(b) + self.Wterm_ @ self.s_ <= 1.0]
+            return cp.sum(b), [v <= b, -b <= v], [b]
         tau = cp.Variable(name="max_terminal")
-        self.term_aux_ = tau
-        return [v <= tau, -tau <= v, norm_factor("linf", N) * tau + self.Wterm_ @ self.s_ <= 1.0]
+        return norm_factor("linf", N) * tau, [v <= tau, -tau <= v], [tau]
 
     # ---------------------------------------------------------------- online
-    def _fast(self) -> FastProblem | None:
-        fp = getattr(self.problem_, "_fast_problem", None)
-        return fp if fp is not None and fp.native and fp.solver == "OSQP" else None
-
-    def _solve(self, psi):
-        fp = self._fast()
-        if fp is not None:
-            fp.warm_start = self.warm_start != "none"
-            if self.warm_start == "shifted":
-                self._shifted_warm_start(fp, psi)
-        return super()._solve(psi)
-
-    def _shifted_warm_start(self, fp: FastProblem, psi) -> None:
-        if self.plan_ is None or self.plan_age_ != 0 or getattr(self, "_last_S", None) is None:
+    def _before_solve(self, lp, psi) -> None:
+        fp = getattr(lp.problem, "_fast_problem", None)
+        if fp is None or not fp.native or fp.solver != "OSQP":
             return
-        values = {}
-        for var in [self.U_, self.S_, self.s_, self.dist_aux_, self.term_aux_, *self.slack_vars_]:
-            if var is None or var.value is None or var.ndim == 0:
-                continue
-            val = np.asarray(var.value, dtype=float)
-            values[var] = np.concatenate([val[..., 1:], val[..., -1:]], axis=-1)
-        if self.S_ in values:
-            values[self.S_][:, 0] = psi
+        fp.warm_start = self.warm_start != "none"
+        if self.warm_start == "shifted":
+            self._shifted_warm_start(fp, lp, psi)
+
+    def _shifted_warm_start(self, fp: FastProblem, lp, psi) -> None:
+        """Start ``lp`` from the last answered plan shifted by one step (module docstring)."""
+        last = getattr(self, "_answered", None)
+        if self.plan_ is None or self.plan_age_ != 0 or last is None:
+            return
+        values = {lp.U: np.concatenate([self.plan_[:, 1:], self.plan_[:, -1:]], axis=1)}
+        if last is lp:  # its own distances, auxiliaries and slacks are those of the plan shifted
+            for var in [lp.s, *lp.aux, *lp.slacks] + ([lp.S] if isinstance(lp.S, cp.Variable) else []):
+                if var is None or var.value is None or var.ndim == 0:
+                    continue
+                val = np.asarray(var.value, dtype=float)
+                values[var] = np.concatenate([val[..., 1:], val[..., -1:]], axis=-1)
+            if isinstance(lp.S, cp.Variable) and lp.S in values:
+                values[lp.S][:, 0] = psi
         fp.set_warm_start(values=values)
 
     def run_info(self) -> dict:

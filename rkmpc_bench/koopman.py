@@ -65,6 +65,9 @@ __all__ = [
     "NotFittedError",
     "lipschitz_lower_bound",
     "HISTORY_OPTIONS",
+    "steady_state",
+    "prediction_matrix",
+    "free_response",
 ]
 
 #: Accepted values of the ``history`` option (ERRATA 2).
@@ -442,15 +445,67 @@ def steady_state(lifting: "HankelLifting", A_data, B_data, x_st, offset=None) ->
     x_st = _as_vector(x_st, lifting.n, "x_st")
     n, m = lifting.n, lifting.m
     d = np.zeros(n) if offset is None else _as_vector(offset, n, "offset")
-    # Psi_st = Mx x_st + Mu u_st (the equilibrium is linear in both)
-    Mx = np.column_stack([lifting.equilibrium(e, np.zeros(m)) for e in np.eye(n)])
-    Mu = np.column_stack([lifting.equilibrium(np.zeros(n), e) for e in np.eye(m)])
+    # Psi_st = Mx x_st + Mu u_st (the equilibrium is linear in both); the maps depend on the lifting only
+    Mx, Mu = _equilibrium_maps(lifting)
     M = A_data @ Mu + B_data
     rhs = x_st - A_data @ (Mx @ x_st) - d
-    u_st, *_ = scipy.linalg.lstsq(M, rhs, lapack_driver="gelsd")
-    psi_st = lifting.equilibrium(x_st, u_st)
+    u_st = np.linalg.lstsq(M, rhs, rcond=None)[0]
+    psi_st = Mx @ x_st + Mu @ u_st
     res = x_st - A_data @ psi_st - B_data @ u_st - d
     return psi_st, u_st, float(np.linalg.norm(res))
+
+
+def _equilibrium_maps(lifting: "HankelLifting") -> tuple[np.ndarray, np.ndarray]:
+    """``(Mx, Mu)`` with ``lifting.equilibrium(x, u) = Mx x + Mu u``, computed once per lifting."""
+    maps = lifting.__dict__.get("_equilibrium_maps")
+    if maps is None:
+        n, m = lifting.n, lifting.m
+        Mx = np.column_stack([lifting.equilibrium(e, np.zeros(m)) for e in np.eye(n)])
+        Mu = np.column_stack([lifting.equilibrium(np.zeros(n), e) for e in np.eye(m)]) if m else np.zeros((lifting.N, 0))
+        maps = (Mx, Mu)
+        lifting.__dict__["_equilibrium_maps"] = maps
+    return maps
+
+
+# ----------------------------------------------------------------------------
+# Predictions of the lifted linear model (condensed MPC)
+# ----------------------------------------------------------------------------
+def prediction_matrix(A, B, T: int) -> np.ndarray:
+    """Input-to-trajectory map of ``Psi_{t+1} = A Psi_t + B u_t`` over ``T`` steps.
+
+    Returns ``G`` of shape ``(N (T+1), m T)`` with ``vec(Psi_0..Psi_T) =
+    free + G vec(u_0..u_{T-1})`` (column-major stacking, ``Psi_t`` in rows
+    ``t N : (t+1) N``): block ``(t+1, j)`` is ``A^(t-j) B`` for ``j <= t``,
+    zero otherwise (block row 0 is zero: ``Psi_0`` is given). ``free`` is
+    :func:`free_response`. Built by the recursion ``G_(t+1) = A G_t + B e_t'``
+    (``T`` products of an ``N x N`` with an ``N x m T`` matrix).
+    """
+    A = np.asarray(A, dtype=float)
+    B = np.asarray(B, dtype=float)
+    N, m = B.shape
+    G = np.zeros((N * (T + 1), m * T))
+    for t in range(T):
+        rows = slice((t + 1) * N, (t + 2) * N)
+        G[rows, : t * m] = A @ G[t * N:(t + 1) * N, : t * m]
+        G[rows, t * m:(t + 1) * m] = B
+    return G
+
+
+def free_response(A, E, psi0, eps) -> np.ndarray:
+    """Trajectory ``(N, T+1)`` of ``Psi_{t+1} = A Psi_t + E eps_t`` from ``psi0`` with zero input.
+
+    With the surrogate errors ``eps`` (n, T) this is the input-free part of
+    the surrogate trajectory (10); ``eps = 0`` gives the nominal free response.
+    """
+    A = np.asarray(A, dtype=float)
+    eps = np.asarray(eps, dtype=float)
+    T = eps.shape[1]
+    out = np.empty((A.shape[0], T + 1))
+    out[:, 0] = psi0
+    Ee = np.asarray(E, dtype=float) @ eps
+    for t in range(T):
+        out[:, t + 1] = A @ out[:, t] + Ee[:, t]
+    return out
 
 
 def lipschitz_lower_bound(Z, errors, chunk: int = 2048, return_pair: bool = False):

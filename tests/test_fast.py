@@ -121,20 +121,29 @@ def test_rkmpc_paper_robust_and_selection(duffing):
     assert "optimal" in seen
 
 
+def _rkmpc_all_layers():
+    from rkmpc_bench.controllers.rkmpc import RobustKoopmanMPC
+
+    return RobustKoopmanMPC(d_x=3, d_u=3, horizon=10, Q=[1.0, 1.0], R=0.01,
+                            fallback_layers=("soft-tube", "nominal", "soft"))
+
+
 @pytest.mark.parametrize("scenario", ["case1", "case2"])
 def test_rkmpc_every_layer(duffing, scenario):
-    c, snaps = _record(duffing, "rkmpc", scenario, 12, lambda c: [c.problem_])
-    setups = [lambda layer=layer: c._set_layer(layer) for layer in ("", "soft-tube", "nominal", "soft")]
-    seen = _compare(c.problem_, c.solver, snaps, c.U_, setups=setups)
-    assert "optimal" in seen
+    c, snaps = _record(duffing, "rkmpc", scenario, 12, lambda c: c._problems(), make=_rkmpc_all_layers)
+    seen = {}
+    for layer, lp in c.layers_.items():
+        seen[layer] = _compare(lp.problem, c.solver, snaps, lp.U)
+    assert set(seen) == {"", "soft-tube", "nominal", "soft"}
+    assert "optimal" in (seen[""] if scenario == "case1" else seen["nominal"])
     if scenario == "case2":
-        assert "infeasible" in seen  # the hard tube fails at the start of case 2, as in the plain path
+        assert "infeasible" in seen[""]  # the hard tube fails at the start of case 2, as in the plain path
 
 
 def test_rkmpc_layers_with_ecos(duffing):
-    c, snaps = _record(duffing, "rkmpc", "case2", 6, lambda c: [c.problem_])
-    setups = [lambda layer=layer: c._set_layer(layer) for layer in ("", "nominal", "soft")]
-    _compare(c.problem_, "ECOS", snaps, c.U_, setups=setups)
+    c, snaps = _record(duffing, "rkmpc", "case2", 6, lambda c: c._problems())
+    for lp in c.layers_.values():
+        _compare(lp.problem, "ECOS", snaps, lp.U)
 
 
 def test_clarabel_fresh_solver_each_call(duffing):

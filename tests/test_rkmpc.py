@@ -208,10 +208,15 @@ def test_fallback_layers_answer_in_order_and_are_safest_possible():
     c.reset(obs, env.unwrapped.task)
     c.act(obs)
     assert c.last_stats.fallback == "" and c.last_stats.status == "optimal"
-    # the back-offs of the solution are the tube's, computed in numpy from the distances
-    gamma = tube_backoffs(c.tube_, c.s_.value)
+    # the reported back-offs are the plan's own tube: W s* with s*_j = ||d_j|| (the least admissible s),
+    # no larger than the solver's W s, and the plan meets the tightened constraints with them
+    S, U = c.S_.value, c.U_.value
+    s_star = np.linalg.norm(np.vstack([S[:, :-1] - c.psi_tr_.value, U - c.u_tr_.value]), axis=0)
+    assert np.all(c.s_.value >= s_star - 1e-6)
+    gamma = tube_backoffs(c.tube_, s_star)
     np.testing.assert_allclose(c.last_stats.backoffs[1:].T, gamma, atol=1e-7)
-    X = (c.task_.P @ c.model_.C_ @ c.S_.value[:, 1:])
+    assert np.all(gamma <= tube_backoffs(c.tube_, c.s_.value) + 1e-9)
+    X = (c.task_.P @ c.model_.C_ @ S[:, 1:])
     assert np.all(X + gamma <= c.task_.q[:, None] + 1e-6)
 
 
@@ -221,3 +226,47 @@ def test_bad_parameters():
                       ({"ridge": "maybe"}, "ridge"), ({"lipschitz_factor": -1.0}, "lipschitz_factor")]:
         with pytest.raises(ValueError, match=field):
             RobustKoopmanMPC(**kw)
+    with pytest.raises(ValueError, match="formulation"):
+        RobustKoopmanMPC(formulation="dense")
+
+
+def test_prediction_matrix_and_free_response_reproduce_the_model():
+    from rkmpc_bench.koopman import free_response, prediction_matrix
+
+    rng = np.random.default_rng(3)
+    N, m, n, T = 5, 2, 2, 7
+    A, B, E = rng.normal(size=(N, N)) * 0.5, rng.normal(size=(N, m)), np.vstack([np.eye(n), np.zeros((N - n, n))])
+    psi0, U, eps = rng.normal(size=N), rng.normal(size=(m, T)), rng.normal(size=(n, T))
+    traj = [psi0]
+    for t in range(T):
+        traj.append(A @ traj[-1] + B @ U[:, t] + E @ eps[:, t])
+    S = np.column_stack(traj)
+    G = prediction_matrix(A, B, T)
+    free = free_response(A, E, psi0, eps)
+    np.testing.assert_allclose((free.ravel(order="F") + G @ U.ravel(order="F")).reshape((N, T + 1), order="F"), S,
+                               atol=1e-10)
+    assert np.all(G[:N] == 0)                                  # Psi_0 does not depend on the inputs
+    assert np.all(G[N:2 * N, m:] == 0)                         # causality: Psi_1 only depends on u_0
+
+
+@pytest.mark.parametrize("case", [1, 2])
+def test_condensed_and_sparse_formulations_plan_the_same(case):
+    """Eliminating the surrogate states changes the problem's size, not its solution (same layers, same plans)."""
+    env, ds, x0, tgt = _duffing(case)
+    ctrls = [RobustKoopmanMPC(formulation=f).fit(ds) for f in ("condensed", "sparse")]
+    assert ctrls[0].problem_._fast_problem.n_vars < ctrls[1].problem_._fast_problem.n_vars / 2
+    obs, _ = env.reset(options={"initial_state": x0, "target": tgt})
+    for c in ctrls:
+        c.reset(obs, env.unwrapped.task)
+    layers = set()
+    for _ in range(20):
+        uc, us = (c.act(obs) for c in ctrls)
+        sc, ss = ctrls[0].last_stats, ctrls[1].last_stats
+        assert sc.fallback == ss.fallback and sc.status == ss.status
+        layers.add(sc.fallback)
+        np.testing.assert_allclose(uc, us, atol=1e-4)
+        if sc.planned_states is not None:
+            np.testing.assert_allclose(sc.planned_states, ss.planned_states, atol=1e-3)
+            np.testing.assert_allclose(sc.backoffs, ss.backoffs, atol=1e-3)
+        obs, *_ = env.step(uc)
+    assert "" in layers

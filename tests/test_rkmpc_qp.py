@@ -80,10 +80,17 @@ def test_qp_is_a_qp_and_replaces_only_the_norms(duffing, norm):
     env, data = duffing
     sc, ds = data["case1"]
     c = QPRobustKoopmanMPC(norm=norm, **DEFAULTS).fit(ds)
-    assert c.problem_.is_qp()
-    assert not c._socp.is_qp()
+    socp = RobustKoopmanMPC(**DEFAULTS).fit(ds)
+    assert set(c.layers_) == set(socp.layers_) == {"", "nominal", "soft"}
     n_aux = 3  # two-sided bound + the sum / max constraint replace one SOC constraint
-    assert len(c.problem_.constraints) == len(c._socp.constraints) - 1 + n_aux
+    for layer, lp in c.layers_.items():
+        ref = socp.layers_[layer].problem
+        assert lp.problem.is_qp()
+        tube = lp.s is not None
+        assert tube == (layer == "")  # only the robust layer carries the tube here
+        assert ref.is_qp() != tube
+        assert len(lp.problem.constraints) == len(ref.constraints) + (n_aux - 1 if tube else 0)
+        assert lp.problem.objective.expr.shape == ref.objective.expr.shape
 
 
 @pytest.mark.parametrize("norm", ["l1", "linf"])
@@ -101,8 +108,7 @@ def test_backoffs_conservative_at_the_same_state(duffing, norm, scenario):
     checked = 0
     for _ in range(10):
         u = socp.act(x)
-        # the SOCP's data of this step (layer ""), copied into the QP
-        socp._set_layer("")
+        # the SOCP's data of this step (its robust problem), copied into the QP
         status_s, _ = solve_problem(socp.problem_, socp.solver, socp.solver_options)
         for name, p in ps.items():
             pq[name].value = p.value
@@ -193,15 +199,14 @@ def test_fast_osqp_matches_fresh_solves_on_recorded_steps(duffing):
     sc, ds = data["case2"]
     c = QPRobustKoopmanMPC(**DEFAULTS).fit(ds)
     x = _start(env, c, sc)
-    fp = c.problem_._fast_problem
     agree, total, worst = 0, 0, 0.0
     for _ in range(20):
         u = c.act(x)
-        for layer in ("", "nominal", "soft"):
-            c._set_layer(layer)
+        for layer, lp in c.layers_.items():
+            fp = lp.problem._fast_problem
             st, _ = fp.solve()
-            u_fast = None if c.U_.value is None else c.U_.value.copy()
-            fresh = rebuild_problem(c.problem_)
+            u_fast = None if lp.U.value is None else lp.U.value.copy()
+            fresh = rebuild_problem(lp.problem)
             fresh.solve(solver="OSQP", **OSQP_DEFAULTS)
             total += 1
             agree += st == fresh.status
@@ -209,8 +214,7 @@ def test_fast_osqp_matches_fresh_solves_on_recorded_steps(duffing):
             # (objectives of two 'optimal' OSQP answers measured up to 0.3% apart): statuses only
             if st == fresh.status == "optimal" and layer != "soft":
                 assert fp.objective == pytest.approx(fresh.value, rel=1e-4, abs=1e-6)
-                worst = max(worst, float(np.max(np.abs(c.U_.value - u_fast))))
-        c._set_layer("")
+                worst = max(worst, float(np.max(np.abs(lp.U.value - u_fast))))
         x, *_ = env.step(np.asarray(u, dtype=np.float32))
         x = np.asarray(x, dtype=float)
     assert agree >= 0.95 * total, (agree, total)
