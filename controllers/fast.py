@@ -575,7 +575,13 @@ class FastProblem:
         solver = self._solver_obj
         reused = solver is not None and self.reuse_solver
         if reused:
-            solver.update(P=Pd, q=q, A=Ad, b=b)
+            kw = {"q": q, "b": b}  # P and A only when their values moved (Clarabel re-checks what it is given)
+            if not np.array_equal(Pd, self._clarabel_last[0]):
+                kw["P"] = Pd
+            if not np.array_equal(Ad, self._clarabel_last[1]):
+                kw["A"] = Ad
+            solver.update(**kw)
+            self._clarabel_last = (Pd, Ad)
         else:
             self._P.data = Pd
             self._Acsc.data = Ad
@@ -592,6 +598,7 @@ class FastProblem:
             if (setup0 is not None and hasattr(solver, "update")
                     and getattr(solver, "is_data_update_allowed", lambda: False)()):
                 self._solver_obj, self._clarabel_setup0 = solver, setup0
+                self._clarabel_last = (Pd, Ad)
             else:
                 self.reuse_solver = False
         status = self._clarabel_status.get(str(res.status), s.SOLVER_ERROR)

@@ -61,16 +61,41 @@ W_term s <= 1`` is replaced the same way (``||v||_2 <= ||v||_1``, resp.
 
 Solving
 -------
-The QP goes through :class:`controllers.fast.FastProblem` with OSQP by
-default: canonicalised once, per step only ``q, l, u`` and the values of
-``A`` (and ``P`` if it changed) are pushed with ``OSQP.update``. Warm start
-(``warm_start``): ``"shifted"`` (default) starts OSQP from the previous
-step's plan shifted by one step (``u_0..u_{T-1} <- u_1..u_{T-1}, u_{T-1}``,
-the same for the surrogate states, distances, auxiliaries and slacks; the
-first state set to the new lifted state), the remaining solver entries and
-the duals from the last solution; ``"previous"`` from the last solution as
-it is; ``"none"`` from zero. Other solvers (``solver="CLARABEL"``, ...) work
-too; only OSQP warm-starts.
+Each layer's QP goes through :class:`controllers.fast.FastProblem` with OSQP
+by default: canonicalised once, per step only ``q, l, u`` and the values of
+``A`` (and ``P`` if it changed) are pushed with ``OSQP.update``.
+
+Warm start (``warm_start``): ``"shifted"`` (default) starts OSQP's primal
+from the last applied plan shifted by one step (``u_0..u_{T-1} <-
+u_1..u_{T-1}, u_{T-1}``; for the layer that answered last also its
+distances, auxiliaries and slacks, and with ``formulation="sparse"`` the
+surrogate states, the first set to the new lifted state), the other primal
+entries from that layer's last solution, and the **duals from zero**;
+``"previous"`` from the layer's last primal and dual solution as it is;
+``"none"`` from zero. Other solvers (``solver="CLARABEL"``, ...) work too;
+only OSQP warm-starts.
+
+Iteration budget: ``solver_options`` default to ``{"max_iter": 500}`` for
+OSQP (a user's options override it). A layer stopped by the budget
+(status ``user_limit``) counts as unsolved, like an infeasible one, and the
+next layer answers, so a step never waits for OSQP's infeasibility detection.
+
+Defaults, as measured (``configs/duffing_paper.yaml``, seeds 0-2 for
+iterations and seeds 0-19 for the closed loop, both cases; OSQP 1.1.3):
+
+* the robust layer is infeasible at about one step in five; OSQP needs
+  1,700-1,900 iterations on average (up to 10,000, i.e. 70-130 ms) to
+  certify that, against 60-110 for a feasible one. With the 500-iteration
+  budget the step's maximum fell from 109 ms to 16 ms (case 2), the mean
+  from 10.4 ms to 3.6 ms, and no run violated a constraint or missed the
+  target (20/20 reached in both cases, as without the budget);
+* dual warm starts hurt: with the budget, starting from the last duals
+  (``"previous"``) left 241 of 480 robust solves at the budget, against 101
+  starting the duals from zero (the 101 are essentially the ~107 infeasible
+  ones Clarabel certifies on the same steps);
+* ``norm="linf"`` (default): with ``"l1"`` case 2 reached the target in
+  11/20 runs (mean 18.6 ms per step) against 20/20 (10.4 ms) with
+  ``"linf"``, as the distance ratios above predict.
 """
 from __future__ import annotations
 
@@ -83,6 +108,9 @@ from .rkmpc import RobustKoopmanMPC
 __all__ = ["QPRobustKoopmanMPC", "norm_factor"]
 
 NORMS = ("l1", "linf")
+
+#: Default OSQP options of ``rkmpc-qp`` (module docstring, "Iteration budget").
+OSQP_BUDGET = {"max_iter": 500}
 WARM_STARTS = ("shifted", "previous", "none")
 
 
@@ -100,21 +128,25 @@ class QPRobustKoopmanMPC(RobustKoopmanMPC):
 
     Parameters (besides those of :class:`~controllers.rkmpc.RobustKoopmanMPC`)
     ------------------------------------------------------------------------
-    norm : {"l1", "linf"}
-        Bound ``s_j >= ||d_j||_1`` or ``s_j >= sqrt(k) ||d_j||_inf`` (both imply ``s_j >= ||d_j||_2``).
+    norm : {"linf", "l1"}
+        Bound ``s_j >= sqrt(k) ||d_j||_inf`` (default) or ``s_j >= ||d_j||_1`` (both imply ``s_j >= ||d_j||_2``).
     warm_start : {"shifted", "previous", "none"}
         How OSQP is started each step (module docstring).
     fast : bool
         Solve through :class:`~controllers.fast.FastProblem` (default); ``False``: CVXPY's ``solve``.
     solver : str
         Default ``"OSQP"``.
+    solver_options : dict, optional
+        For OSQP merged over :data:`OSQP_BUDGET` (``max_iter`` 500).
     """
 
     name = "rkmpc-qp"
 
-    def __init__(self, *args, norm: str = "l1", warm_start: str = "shifted", fast: bool = True,
-                 solver: str = "OSQP", **kwargs):
-        super().__init__(*args, solver=solver, fast=fast, **kwargs)
+    def __init__(self, *args, norm: str = "linf", warm_start: str = "shifted", fast: bool = True,
+                 solver: str = "OSQP", solver_options: dict | None = None, **kwargs):
+        if str(solver).upper() == "OSQP":
+            solver_options = {**OSQP_BUDGET, **(solver_options or {})}
+        super().__init__(*args, solver=solver, fast=fast, solver_options=solver_options, **kwargs)
         if norm not in NORMS:
             raise ValueError(f"norm: expected one of {list(NORMS)}, got {norm!r}")
         if warm_start not in WARM_STARTS:
@@ -166,6 +198,7 @@ class QPRobustKoopmanMPC(RobustKoopmanMPC):
         """Start ``lp`` from the last answered plan shifted by one step (module docstring)."""
         last = getattr(self, "_answered", None)
         if self.plan_ is None or self.plan_age_ != 0 or last is None:
+            fp.set_warm_start(y=np.zeros(fp.n_constraints))
             return
         values = {lp.U: np.concatenate([self.plan_[:, 1:], self.plan_[:, -1:]], axis=1)}
         if last is lp:  # its own distances, auxiliaries and slacks are those of the plan shifted
@@ -176,7 +209,7 @@ class QPRobustKoopmanMPC(RobustKoopmanMPC):
                 values[var] = np.concatenate([val[..., 1:], val[..., -1:]], axis=-1)
             if isinstance(lp.S, cp.Variable) and lp.S in values:
                 values[lp.S][:, 0] = psi
-        fp.set_warm_start(values=values)
+        fp.set_warm_start(values=values, y=np.zeros(fp.n_constraints))  # duals from zero (module docstring)
 
     def run_info(self) -> dict:
         info = super().run_info()

@@ -26,7 +26,7 @@ Per step (times in ms):
 * ``baseline``: the baseline's construction + ``solve`` wall time for the same
   solves; ``baseline_step`` = ``wall - solve_wall + baseline`` (the step as
   it would be with the baseline's solve path). ``baseline_status_agree``: share
-  of steps whose solves got the same statuses; ``baseline_max_du``: largest
+  of steps whose solves got the same outcome (both solved, or both unsolved); ``baseline_max_du``: largest
   input-plan difference over the solves both paths solved to ``optimal``.
 
 Ratios: ``overhead = mean wall / mean solver``; ``speedup = mean baseline_step /
@@ -36,9 +36,20 @@ mean wall``; ``speedup_solve = mean baseline / mean solve_wall``;
 The machine (CPU model, core count, load average before and after, package
 versions from :func:`rkmpc_bench.io.environment_record`) goes with the figures.
 
-Until ``KoopmanMPC`` has its ``fast`` option, the controllers' module-level
-``solve_problem`` is routed to a cached ``FastProblem`` while an episode runs
-(a prototype of that option, restored afterwards).
+* ``own``: ``wall - solve_wall``, the controller's own work per step outside
+  the solve calls (lifting, data-point selection and, for ``rkmpc``, the
+  online refit, Lipschitz bound, tube coefficients and steady state);
+  ``solve_overhead = mean solve_wall / mean solver`` is the overhead of the
+  solve path alone (parameter push, solver call, unpacking).
+
+Every ``KoopmanMPC`` controller takes ``fast=True``; a controller class
+without that option has its module-level ``solve_problem`` routed to a cached
+``FastProblem`` while its episode runs (restored afterwards).
+
+For OSQP the ``cvxpy-DPP`` column calls CVXPY with ``warm_start=False``:
+CVXPY's in-place OSQP updates can be rejected by OSQP 1.1's data validation
+(it prints ``osqp_update_data_vec: Problem data validation``) and then answer
+for stale data; a fresh setup per solve is CVXPY's correct path there.
 """
 from __future__ import annotations
 
@@ -72,6 +83,8 @@ _CONTROLLER_MODULES = ("rkmpc_bench.controllers.nominal", "rkmpc_bench.controlle
                        "rkmpc_bench.controllers.rkmpc")
 
 NOMINAL_NAMES = ("nominal-kmpc",)
+
+_SOLVED = ("optimal", "optimal_inaccurate")
 
 
 # --------------------------------------------------------------------------- baseline
@@ -110,7 +123,8 @@ def _dpp_solve(problem: cp.Problem, params: dict, solver: str, options: dict) ->
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            cp.Problem.solve(problem, solver=solver, **options)  # CVXPY's own solve, also for FastCvxProblem
+            opts = {"warm_start": False, **options} if solver == "OSQP" else options  # see the module docstring
+            cp.Problem.solve(problem, solver=solver, **opts)
     except (cp.SolverError, ArithmeticError, ValueError):
         pass
     return time.perf_counter() - t0
@@ -280,7 +294,9 @@ def _episode(env, controller, scenario, seed, n_steps, baseline: bool):
                 st, bt, bw = _baseline_solve(fp.problem, snap, fp.solver, fp.options)
                 b_wall += bw
                 b_solver += bt if np.isfinite(bt) else 0.0
-                agree &= (st == status) or ({st, status} <= {"optimal", "optimal_inaccurate"})
+                # the same outcome: both solved, or both unsolved (under an iteration budget 'user_limit'
+                # and 'infeasible' both mean "next layer")
+                agree &= (st == status) or ((st in _SOLVED) == (status in _SOLVED))
                 ub = _input_variable(controller, fp.problem)
                 # compared where both solved (an iterate cut off at an iteration limit is no answer)
                 if status == st == "optimal" and u is not None and ub is not None and ub.value is not None:
@@ -446,6 +462,8 @@ def _summarise(steps: pd.DataFrame, baseline: bool) -> pd.DataFrame:
             "cpu_max_over_median": float(rest.cpu_s.max() / rest.cpu_s.median()),
             "solver_mean_ms": float(np.mean(sv)), "solver_median_ms": float(np.median(sv)),
             "solve_wall_mean_ms": 1e3 * float(rest.solve_wall_s.mean()),
+            "own_mean_ms": float(np.mean(w - 1e3 * rest.solve_wall_s.to_numpy())),
+            "solve_overhead": float(1e3 * rest.solve_wall_s.mean() / np.mean(sv)) if np.mean(sv) > 0 else float("nan"),
             "solves_per_step": float(rest.n_solves.mean()),
             "overhead": float(np.mean(w) / np.mean(sv)) if np.mean(sv) > 0 else float("nan"),
             "overhead_median": float(np.median(w) / np.median(sv)) if np.median(sv) > 0 else float("nan"),
@@ -481,7 +499,9 @@ def check_goals(df: pd.DataFrame) -> list[tuple[str, bool, str]]:
     res = []
     for _, r in df.iterrows():
         res.append((f"{r.controller}: wall <= {GOALS['overhead_max']}x solver",
-                    bool(r.overhead <= GOALS["overhead_max"]), f"{r.overhead:.2f}x (median {r.overhead_median:.2f}x)"))
+                    bool(r.overhead <= GOALS["overhead_max"]),
+                    f"{r.overhead:.2f}x (median {r.overhead_median:.2f}x); solve path alone {r.solve_overhead:.2f}x, "
+                    f"the controller's own work {r.own_mean_ms:.2f} ms/step"))
     robust = df[~df.controller.isin(NOMINAL_NAMES) & df.env.str.contains("Duffing")]
     if len(robust):
         best = robust.loc[robust.wall_mean_ms.idxmin()]
@@ -508,7 +528,8 @@ def format_table(df: pd.DataFrame) -> str:
         "controller": "controller", "solver": "solver", "steps": "steps", "first_ms": "first",
         "wall_min_ms": "min", "wall_median_ms": "median", "wall_mean_ms": "mean", "wall_p95_ms": "p95",
         "wall_max_ms": "max", "cpu_mean_ms": "cpu mean", "cpu_max_ms": "cpu max", "solver_mean_ms": "solver mean",
-        "overhead": "wall/solver", "max_over_median": "max/med", "cpu_max_over_median": "cpu max/med",
+        "overhead": "wall/solver", "solve_overhead": "solve/solver", "own_mean_ms": "own",
+        "max_over_median": "max/med", "cpu_max_over_median": "cpu max/med",
     }
     if "speedup" in df:
         cols.update({"baseline_mean_ms": "rebuild mean", "speedup": "speedup", "speedup_solve": "speedup(solve)",

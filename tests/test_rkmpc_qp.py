@@ -13,6 +13,7 @@ from rkmpc_bench.controllers.rkmpc_qp import QPRobustKoopmanMPC, norm_factor
 from rkmpc_bench.data import collect
 from rkmpc_bench.runner import _make_env
 
+SOLVED = ("optimal", "optimal_inaccurate")
 QP_PATH = "rkmpc_bench.controllers.rkmpc_qp:QPRobustKoopmanMPC"
 DEFAULTS = dict(d_x=3, d_u=3, horizon=10, Q=[1.0, 1.0], R=0.01)
 
@@ -46,6 +47,10 @@ def test_parameters_are_checked():
         QPRobustKoopmanMPC(warm_start="sometimes")
     c = make_controller(QP_PATH, {"norm": "linf", "lipschitz": "scaled"})
     assert c.name == "rkmpc-qp" and c.norm == "linf" and c.solver == "OSQP" and c.lipschitz == "scaled"
+    assert QPRobustKoopmanMPC().solver_options == {"max_iter": 500} and QPRobustKoopmanMPC().norm == "linf"
+    assert QPRobustKoopmanMPC(solver_options={"max_iter": 50, "eps_abs": 1e-4}).solver_options == {
+        "max_iter": 50, "eps_abs": 1e-4}
+    assert QPRobustKoopmanMPC(solver="CLARABEL").solver_options == {}   # the budget is OSQP's option only
 
 
 # ---------------------------------------------------------------------------- data
@@ -148,7 +153,8 @@ def test_closed_loop_runs_and_records_stats(duffing, norm, warm):
         st = c.last_stats
         assert u.shape == (1,) and np.all(np.isfinite(u))
         assert np.isfinite(st.solver_time_s) and st.solver_time_s >= 0
-        assert st.status in ("optimal", "optimal_inaccurate", "infeasible", "user_limit")
+        assert st.status in ("optimal", "optimal_inaccurate", "infeasible", "infeasible_inaccurate", "user_limit",
+                             "inaccurate_rejected")
         if st.fallback in ("", "nominal", "soft", "soft-tube"):   # a layer of the QP answered
             answered.append(st.fallback)
             assert st.backoffs.shape == (c.horizon + 1, env.unwrapped.task.P.shape[0])
@@ -197,7 +203,8 @@ def test_fast_osqp_matches_fresh_solves_on_recorded_steps(duffing):
 
     env, data = duffing
     sc, ds = data["case2"]
-    c = QPRobustKoopmanMPC(**DEFAULTS).fit(ds)
+    # without the iteration budget: near the budget a warm and a cold start can end on either side of it
+    c = QPRobustKoopmanMPC(solver_options={"max_iter": OSQP_DEFAULTS["max_iter"]}, **DEFAULTS).fit(ds)
     x = _start(env, c, sc)
     agree, total, worst = 0, 0, 0.0
     for _ in range(20):
@@ -207,9 +214,10 @@ def test_fast_osqp_matches_fresh_solves_on_recorded_steps(duffing):
             st, _ = fp.solve()
             u_fast = None if lp.U.value is None else lp.U.value.copy()
             fresh = rebuild_problem(lp.problem)
-            fresh.solve(solver="OSQP", **OSQP_DEFAULTS)
+            fresh.solve(solver="OSQP", **{**OSQP_DEFAULTS, **c.solver_options})
             total += 1
-            agree += st == fresh.status
+            # under the iteration budget 'user_limit' and 'infeasible' are the same outcome (next layer)
+            agree += (st in SOLVED) == (fresh.status in SOLVED)
             # the soft layer's exact penalty (weight 1e4) leaves OSQP's answers loose at eps 1e-5
             # (objectives of two 'optimal' OSQP answers measured up to 0.3% apart): statuses only
             if st == fresh.status == "optimal" and layer != "soft":
