@@ -62,7 +62,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
 __all__ = ["TubeMatrices", "tube_matrices", "tube_backoffs", "one_step_covered"]
 
@@ -125,17 +124,27 @@ def tube_matrices(A: np.ndarray, E: np.ndarray, rows: np.ndarray, L: float, T: i
     AkE[0] = E
     for k in range(1, T):
         AkE[k] = A @ AkE[k - 1]
-    op = np.linalg.norm(AkE, 2, axis=(1, 2))                                 # ||A^k E||_op (one batched call)
+    # ||A^k E||_op = sqrt(largest eigenvalue of the small Gram (A^k E)'(A^k E)), one batched call
+    gram = np.einsum("kni,knj->kij", AkE, AkE)
+    op = np.sqrt(np.clip(np.linalg.eigvalsh(gram)[:, -1], 0.0, None))
     G = np.linalg.norm(np.einsum("in,knm->ikm", rows, AkE), axis=2)         # G[i, k] = ||p_i' C A^k E||
     lag = np.arange(T + 1)[:, None] - 1 - np.arange(T)[None, :]              # lag[t, j] = t - 1 - j
     past = lag >= 0                                                          # j < t
     D = np.where(past, op[np.where(past, lag, 0)], 0.0)                      # D[t, j] = ||A^(t-1-j) E||_op
-    Dsq = D[:T]                                                              # delta_j for j = 0..T-1
-    # I - L D is unit lower triangular: a triangular solve never meets a singular matrix, even when
-    # L D is astronomically large (a model that amplifies); the result may then overflow, see below.
+    # M = L (I - L D)^(-1) with D = D[:T] strictly lower triangular *Toeplitz* (D[t, j] = op[t-1-j]).
+    # Lower-triangular Toeplitz matrices are closed under products and inverses, so
+    # (I - L D)^(-1)[t, j] = c[t - j] with c_0 = 1, c_t = L sum_{j<t} op[t-1-j] c_j (forward
+    # substitution on the first column): T^2/2 products, never a division, so no singular matrix
+    # can occur even when L D is astronomically large (a model that amplifies); the result may
+    # then overflow, see below. Exact arithmetic gives c >= 0.
+    c = np.zeros(T)
+    c[0] = 1.0
     with np.errstate(over="ignore", invalid="ignore"):
-        M = L * scipy.linalg.solve_triangular(np.eye(T) - L * Dsq, np.eye(T), lower=True, unit_diagonal=True)
-    M = np.clip(np.nan_to_num(M, nan=_HUGE, posinf=_HUGE), 0.0, _HUGE)  # exact arithmetic gives M >= 0
+        for t in range(1, T):
+            c[t] = L * float(op[t - 1::-1] @ c[:t])
+        tri = lag[1:]                                                        # lag[t+1, j] = t - j, t = 0..T-1
+        M = np.where(tri >= 0, L * c[np.clip(tri, 0, T - 1)], 0.0)
+    M = np.clip(np.nan_to_num(M, nan=_HUGE, posinf=_HUGE), 0.0, _HUGE)
     # W[i, t-1, :] = sum_{j<t} G[i, t-1-j] M[j, :]
     Gt = np.where(past[1:], G[:, np.where(past[1:], lag[1:], 0)], 0.0)      # Gt[i, t-1, j] = G[i, t-1-j], j < t
     with np.errstate(over="ignore", invalid="ignore"):

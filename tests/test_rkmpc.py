@@ -116,6 +116,32 @@ def test_tube_matrices_are_nonnegative_and_causal():
     np.testing.assert_allclose(tm.W_stacked()[3 * 4 + 2], tm.W[2, 3])
 
 
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10_000), N=st.integers(2, 12), T=st.integers(1, 16), L=st.floats(0.0, 3.0))
+def test_tube_matrices_match_their_definition(seed, N, T, L):
+    """M = L (I - L D)^-1 and W[i, t-1, :] = sum_{j<t} G[i, t-1-j] M[j, :], from explicit loops and inverses."""
+    rng = np.random.default_rng(seed)
+    n = min(2, N)
+    A = rng.normal(size=(N, N)) * rng.uniform(0.1, 1.5) / np.sqrt(N)
+    E = np.eye(N)[:, :n]
+    rows = rng.normal(size=(3, N))
+    tm = tube_matrices(A, E, rows, L, T)
+    AkE = [E]
+    for _ in range(1, T):
+        AkE.append(A @ AkE[-1])
+    op = [np.linalg.norm(x, 2) for x in AkE]
+    D = np.array([[op[t - 1 - j] if j < t else 0.0 for j in range(T)] for t in range(T + 1)])
+    M = L * np.linalg.inv(np.eye(T) - L * D[:T])
+    W = np.zeros((3, T, T))
+    for i in range(3):
+        for t in range(1, T + 1):
+            for j in range(t):
+                W[i, t - 1] += np.linalg.norm(rows[i] @ AkE[t - 1 - j]) * M[j]
+    np.testing.assert_allclose(tm.D, D, rtol=1e-8, atol=1e-12)
+    np.testing.assert_allclose(tm.M, M, rtol=1e-8, atol=1e-12)
+    np.testing.assert_allclose(tm.W, W, rtol=1e-8, atol=1e-12)
+
+
 def _duffing(case=2, seed=0, **kw):
     env = gym.make("rkmpc_bench/Duffing-v0", **kw)
     x0, tgt = {1: ([0.5, 0.0], [-1.25, 0.0]), 2: ([-0.5, -2.0], [0.0, 0.0])}[case]
