@@ -96,7 +96,11 @@ from cvxpy.problems.problem import SolverStats
 __all__ = ["FastProblem", "NATIVE_SOLVERS", "assign", "timed_solve"]
 
 #: Solvers called natively; any other goes through :func:`solve_problem`.
-NATIVE_SOLVERS = ("ECOS", "CLARABEL", "OSQP")
+NATIVE_SOLVERS = ("ECOS", "CLARABEL", "OSQP", "DAQP")
+
+#: DAQP exit flags (CVXPY's ``DAQP.STATUS_MAP``).
+_DAQP_STATUS = {1: s.OPTIMAL, 2: s.OPTIMAL, -1: s.INFEASIBLE, -2: s.SOLVER_ERROR, -3: s.UNBOUNDED,
+                -4: s.USER_LIMIT, -5: s.SOLVER_ERROR, -6: s.INFEASIBLE}
 
 _CONSTANT_ID = -1  # cvxpy.lin_ops.lin_op.CONSTANT_ID: the column of the constant 1 in the parameter vector
 
@@ -175,7 +179,7 @@ class FastProblem:
         Parameters without a value at construction get a placeholder while
         the problem is canonicalised, then ``None`` again.
     solver : str
-        ``"ECOS"``, ``"CLARABEL"`` or ``"OSQP"`` natively; any other installed
+        ``"ECOS"``, ``"CLARABEL"``, ``"OSQP"`` or ``"DAQP"`` natively; any other installed
         CVXPY solver through :func:`~controllers.mpc.solve_problem`.
     options : dict, optional
         Solver options, as for ``problem.solve(solver=..., **options)``
@@ -254,9 +258,14 @@ class FastProblem:
             raise _Unsupported("exponential, semidefinite or power cones")
         if getattr(pp, "lb_tensor", None) is not None or getattr(pp, "ub_tensor", None) is not None:
             raise _Unsupported("variable bounds in the cone program")
+        # constant variable bounds (CVXPY moves nonneg/nonpos attributes there for solvers that take bounds)
+        lb, ub = data.get(s.LOWER_BOUNDS), data.get(s.UPPER_BOUNDS)
+        if (lb is not None or ub is not None) and self.solver != "DAQP":
+            raise _Unsupported(f"variable bounds for {self.solver}")
+        self._var_bounds = (lb, ub)
+        if self.solver in ("OSQP", "DAQP") and dims.soc:
+            raise _Unsupported(f"second-order cones for {self.solver}")
         if self.solver == "OSQP":
-            if dims.soc:
-                raise _Unsupported("second-order cones for OSQP")
             import osqp
 
             if int(str(osqp.__version__).split(".")[0]) < 1:
@@ -366,6 +375,8 @@ class FastProblem:
             self._solver_obj = None
             if self.solver == "CLARABEL":
                 self._build_clarabel_settings()
+            elif self.solver == "DAQP":
+                self._build_daqp(m, n)
             else:
                 self._osqp_settings = {**OSQP_DEFAULTS, **{k: v for k, v in self.options.items()
                                                             if k not in ("warm_start",)}}
@@ -504,6 +515,8 @@ class FastProblem:
                 status, x, pcost, t = self._solve_ecos(v)
             elif self.solver == "CLARABEL":
                 status, x, pcost, t = self._solve_clarabel(v)
+            elif self.solver == "DAQP":
+                status, x, pcost, t = self._solve_daqp(v)
             else:
                 status, x, pcost, t = self._solve_osqp(v)
         except Exception as exc:  # noqa: BLE001 - a failed solve is a status, never an exception
@@ -606,6 +619,64 @@ class FastProblem:
                      "solve_time": t, "iterations": int(res.iterations), "reused": reused}
         x = np.asarray(res.x) if status in s.SOLUTION_PRESENT else None
         return status, x, float(res.obj_val), t
+
+    # ----- DAQP
+    def _build_daqp(self, m: int, n: int) -> None:
+        """Dense layout for DAQP: where each matrix value goes in ``H`` (both triangles) and ``A``."""
+        import daqp
+
+        self._daqp = daqp
+        P, A = self._P, self._Acsc
+        self._P_rc = (P.indices.astype(np.int64), np.repeat(np.arange(n), np.diff(P.indptr)))
+        self._A_rc = (A.indices.astype(np.int64), np.repeat(np.arange(n), np.diff(A.indptr)))
+        # simple bounds first (DAQP reads the first len(bupper) - rows(A) entries as bounds on x)
+        lb, ub = self._var_bounds
+        lb = np.full(n, -np.inf) if lb is None else np.asarray(lb, dtype=float).ravel()
+        ub = np.full(n, np.inf) if ub is None else np.asarray(ub, dtype=float).ravel()
+        if lb.shape != (n,) or ub.shape != (n,):
+            raise _Unsupported("variable bounds of unexpected shape")
+        self._daqp_nb = n
+        self._daqp_upper = np.concatenate([ub, np.zeros(m)])
+        self._daqp_lower = np.concatenate([lb, np.full(m, -np.inf)])
+        self._daqp_sense = np.zeros(n + m, dtype=np.intc)
+        self._daqp_sense[n:n + self._zero] = 5                 # equality rows
+        self._daqp_opts = {k: v for k, v in self.options.items() if k not in ("warm_start",)}
+
+    def _solve_daqp(self, v):
+        """DAQP (dense dual active set): ``min 1/2 x'Hx + f'x  s.t.  blower <= A x <= bupper``.
+
+        ``H`` is filled from the upper-triangle values of ``P`` (both
+        triangles), ``A = -A_cone`` with ``bupper = b`` and ``blower = b`` on the
+        equality rows (``sense = 5``), ``-inf`` elsewhere; the constant variable
+        bounds CVXPY hands DAQP (``nonneg`` variables) come first, as simple bounds. Singular ``H`` (the
+        auxiliary and slack variables carry no quadratic cost) are left to
+        DAQP's automatic proximal regularisation (its default ``eps_prox < 0``).
+        The time is DAQP's ``setup_time + solve_time``.
+        """
+        n, m = self.n_vars, self.n_constraints
+        q, b = v[self._sl_q], v[self._sl_b]
+        H = np.zeros((n, n))
+        r, c = self._P_rc
+        Pd = v[self._sl_P]
+        H[r, c] = Pd
+        H[c, r] = Pd
+        A = np.zeros((m, n))
+        A[self._A_rc] = v[self._sl_A]
+        nb = self._daqp_nb
+        upper = self._daqp_upper.copy()
+        upper[nb:] = b
+        lower = self._daqp_lower.copy()
+        lower[nb:nb + self._zero] = b[: self._zero]
+        x, _, flag, info = self._daqp.solve(H, np.ascontiguousarray(q), A, upper, lower,
+                                               self._daqp_sense, **self._daqp_opts)
+        status = _DAQP_STATUS.get(int(flag), s.SOLVER_ERROR)
+        t = float(info["setup_time"]) + float(info["solve_time"])
+        self.info = {"setup_time": float(info["setup_time"]), "solve_time": float(info["solve_time"]),
+                     "iterations": int(info["iterations"])}
+        x = np.array(x, dtype=float) if status in s.SOLUTION_PRESENT else None
+        # the objective from x: DAQP's fval is that of its proximal subproblem when it regularises
+        obj = float(0.5 * x @ (H @ x) + q @ x) if x is not None else float("nan")
+        return status, x, obj, t
 
     # ----- OSQP
     def set_warm_start(self, values: dict | None = None, x: np.ndarray | None = None, y: np.ndarray | None = None):

@@ -294,7 +294,7 @@ class KoopmanMPC(Controller):
         self._build(task)
         if self.fast:
             for problem in self._problems():
-                fast_problem(problem, self.solver, self.solver_options)  # canonicalise now, not in a step
+                fast_problem(problem, *self._solver_for(problem))  # canonicalise now, not in a step
 
     def _problems(self) -> list:
         """The problems this controller solves: its public attributes that are problems."""
@@ -308,9 +308,14 @@ class KoopmanMPC(Controller):
                 out.append(val.problem)
         return out
 
+    def _solver_for(self, problem: cp.Problem) -> tuple[str, dict]:
+        """``(solver, options)`` that solve ``problem`` (subclasses may pick per problem)."""
+        return self.solver, self.solver_options
+
     def _solve_problem(self, problem: cp.Problem) -> tuple[str, float]:
-        """:func:`solve_problem` with this controller's solver, options and ``fast``."""
-        return solve_problem(problem, self.solver, self.solver_options, fast=self.fast)
+        """:func:`solve_problem` with this controller's solver and options for ``problem``, and ``fast``."""
+        solver, options = self._solver_for(problem)
+        return solve_problem(problem, solver, options, fast=self.fast)
 
     def _build(self, task) -> None:
         """Build the step's optimisation problem(s) once (subclasses)."""

@@ -84,7 +84,7 @@ from rkmpc_bench.koopman import (RIDGE_GRID, amplifies, free_response, lipschitz
 
 from .base import StepStats
 from .mpc import KoopmanMPC, assign, matrix_sqrt
-from .tube import one_step_covered, tube_matrices
+from .tube import one_step_covered, opposite_row_pairs, tube_matrices
 
 __all__ = ["RobustKoopmanMPC", "FALLBACK_LAYERS", "FORMULATIONS", "LayerProblem"]
 
@@ -141,6 +141,13 @@ class RobustKoopmanMPC(KoopmanMPC):
     online_ridge : {"adaptive", "fixed"}
         With ``online="refit"``: re-apply the ridge rule to every refit
         (``"adaptive"``, the ridge only grows) or keep the offline ridge.
+    qp_solver : str or None
+        Solver of the layers whose problem is a QP (no second-order cone: the
+        ``nominal`` and ``soft`` layers), default ``"DAQP"`` (a dense
+        dual active-set solver, 15-120x faster than Clarabel on those layers
+        here, same optima to solver tolerance); ``None``: ``solver`` for every layer.
+    qp_solver_options : dict, optional
+        Options of ``qp_solver``.
     formulation : {"condensed", "sparse"}
         ``"condensed"`` (default) eliminates the surrogate states,
         ``vec(S) = free + pred vec(U)`` (:func:`rkmpc_bench.koopman.prediction_matrix`,
@@ -158,7 +165,8 @@ class RobustKoopmanMPC(KoopmanMPC):
                  offset_free: bool = True, terminal: str = "none", slack_penalty: float = 1e4,
                  online_ridge: str = "adaptive", tube_penalty: float | None = None, online_lipschitz: bool = True,
                  fallback_layers=("nominal", "soft"), relative=(), fast: bool = True,
-                 formulation: str = "condensed"):
+                 formulation: str = "condensed", qp_solver: str | None = "DAQP",
+                 qp_solver_options: dict | None = None):
         super().__init__(d_x=d_x, d_u=d_u, ridge=ridge, history=history, horizon=horizon, Q=Q, R=R,
                          solver=solver, solver_options=solver_options, relative=relative, fast=fast)
         if lipschitz not in ("lower", "scaled", "validated"):
@@ -184,6 +192,12 @@ class RobustKoopmanMPC(KoopmanMPC):
         if formulation not in FORMULATIONS:
             raise ValueError(f"formulation: expected one of {list(FORMULATIONS)}, got {formulation!r}")
         self.formulation = formulation
+        if qp_solver is not None:
+            qp_solver = str(qp_solver).upper()
+            if qp_solver not in cp.installed_solvers():
+                raise ValueError(f"qp_solver: {qp_solver!r} is not installed; installed: {cp.installed_solvers()}")
+        self.qp_solver = qp_solver
+        self.qp_solver_options = dict(qp_solver_options or {})
         self.online_ridge = online_ridge
         self.tube_penalty = float(slack_penalty if tube_penalty is None else tube_penalty)
         self.online_lipschitz = bool(online_lipschitz)
@@ -234,6 +248,10 @@ class RobustKoopmanMPC(KoopmanMPC):
         # condensed (S eliminated): vec(S) = free + pred vec(U), both refreshed in numpy (see _surrogate)
         self.free_ = cp.Parameter(N * (T + 1), name="free_response") if condensed else None
         self.pred_ = cp.Parameter((N * (T + 1), n_in * T), name="prediction") if condensed else None
+        # condensed cost (see _condensed_cost): u' H u + f' u + c0
+        self.hess_half_ = cp.Parameter((n_in * T, n_in * T), name="hessian_factor") if condensed else None
+        self.grad_ = cp.Parameter(n_in * T, name="gradient") if condensed else None
+        self.cost0_ = cp.Parameter(name="cost_constant") if condensed else None
         self.psi0_ = cp.Parameter(N, name="psi0")
         self.x_ref_ = cp.Parameter((n, T), name="x_ref")
         self.u_ref_ = cp.Parameter((n_in, T), name="u_ref")
@@ -245,12 +263,23 @@ class RobustKoopmanMPC(KoopmanMPC):
         if self.terminal_feasible_:
             self.Wterm_ = cp.Parameter(T, nonneg=True, name="terminal_W")
         self.layers_ = {layer: self._layer_problem(layer, task) for layer in ("",) + self.fallback_layers}
+        self._solver_cache = {}
+        self._pairs = opposite_row_pairs(task.P, task.q)
         robust = self.layers_[""]
         self.problem_ = robust.problem            # the robust problem (18) as corrected here
         self.U_, self.S_, self.s_ = robust.U, robust.S, robust.s
 
     def _problems(self) -> list:
         return [lp.problem for lp in self.layers_.values()]
+
+    def _solver_for(self, problem):
+        """``qp_solver`` for the layers that are QPs (no cone), ``solver`` for the others."""
+        cache = self.__dict__.setdefault("_solver_cache", {})
+        key = id(problem)
+        if key not in cache:   # is_qp walks the expression tree: once per problem
+            qp = self.qp_solver is not None and self.qp_solver != self.solver and problem.is_qp()
+            cache[key] = (self.qp_solver, self.qp_solver_options) if qp else (self.solver, self.solver_options)
+        return cache[key]
 
     def _surrogate(self, U) -> tuple:
         """Surrogate trajectory (10) as an expression of ``U``, and the constraints it needs.
@@ -294,7 +323,11 @@ class RobustKoopmanMPC(KoopmanMPC):
         U = cp.Variable((n_in, T), name="u")
         S, cons = self._surrogate(U)
         cons.append(H @ U <= np.tile(g[:, None], (1, T)))
-        cost = cp.sum_squares(Qh @ (C @ S[:, 1:] - self.x_ref_)) + cp.sum_squares(Rh @ (U - self.u_ref_))
+        if self.formulation == "condensed":
+            u = cp.vec(U, order="F")
+            cost = cp.sum_squares(self.hess_half_ @ u) + self.grad_ @ u + self.cost0_  # = the cost below
+        else:
+            cost = cp.sum_squares(Qh @ (C @ S[:, 1:] - self.x_ref_)) + cp.sum_squares(Rh @ (U - self.u_ref_))
         tube = layer in ("", "soft-tube") and (n_s > 0 or bool(self.terminal_feasible_))
         s, slacks, aux = None, [], []
         if tube:
@@ -380,13 +413,16 @@ class RobustKoopmanMPC(KoopmanMPC):
             assign(self.A_par_, A)
             assign(self.B_par_, B)
         if self.pred_ is not None:
-            self._A_cur = A
-            assign(self.pred_, prediction_matrix(A, B, self.horizon))
+            pred = prediction_matrix(A, B, self.horizon)
+            assign(self.pred_, pred)
+            self._set_hessian(pred)
         task = self.task_
         rows = task.P @ self.model_.C_ if task.P.shape[0] else np.zeros((1, A.shape[0]))
         tm = tube_matrices(A, self.model_.E_, rows, self.L_, self.horizon)
         self.tube_ = tm
         self._W_value = tm.W_stacked()  # computed once per model/L change
+        if self._pairs[0].size:   # (T, pairs): W[i, t, 0] + W[i', t, 0] for the certificate in _tube_infeasible
+            self._pair_W0 = tm.W[self._pairs[0], :, 0].T + tm.W[self._pairs[1], :, 0].T
         assign(self.W_, self._W_value)
         if self.terminal_feasible_:
             Ph = self.terminal_set_.sqrt_P()
@@ -507,10 +543,16 @@ class RobustKoopmanMPC(KoopmanMPC):
         assign(self.eps_sur_, self.pool_E_[idx].T)
         assign(self.psi0_, psi)
         if self.free_ is not None:
-            assign(self.free_, free_response(self._A_full(), self.model_.E_, psi, self.eps_sur_.value).ravel(order="F"))
+            free = free_response(self._A_full(), self.model_.E_, psi, self.eps_sur_.value).ravel(order="F")
+            assign(self.free_, free)
+            self._set_gradient(free)
         t_total, status0 = 0.0, None
+        certified = self._tube_infeasible(psi)
         for layer in ("",) + self.fallback_layers:
             lp = self.layers_[layer]
+            if layer in certified:          # no solve: infeasible by the certificate of _tube_infeasible
+                status0 = status0 or "infeasible"
+                continue
             self._before_solve(lp, psi)
             status, t_solve = self._solve_problem(lp.problem)
             t_total += t_solve if np.isfinite(t_solve) else 0.0
@@ -545,6 +587,70 @@ class RobustKoopmanMPC(KoopmanMPC):
                           fallback=layer, planned_states=planned, backoffs=backoffs,
                           extra={"slack": slack, "L_eps": self.L_, "layer_status": status})
         return U, stats
+
+    def _set_hessian(self, pred) -> None:
+        """Condensed cost, part 1 (per model change): ``H = Bx' Qbar Bx + Rbar``.
+
+        With ``vec(S) = free + pred vec(U)``, the tracking cost (4a) on the
+        surrogate, ``sum_t ||Q^(1/2)(C S_t - x_ref,t)||^2 + ||R^(1/2)(u_t - u_ref,t)||^2``
+        (``t = 1..T`` resp. ``0..T-1``), is ``u' H u + f' u + c0`` with
+        ``u = vec(U)``, ``Bx = (I_T kron C) pred[N:]`` (the predicted outputs'
+        input map), ``r = (I_T kron C) free[N:] - vec(x_ref)``, ``Qbar = I_T
+        kron Q``, ``Rbar = I_T kron R``, ``f = 2 (Bx' Qbar r - Rbar vec(u_ref))``
+        and ``c0 = r' Qbar r + vec(u_ref)' Rbar vec(u_ref)``. One quadratic
+        form in the ``m T`` inputs replaces ``n T`` auxiliary variables and
+        their dense equality rows in the solver's problem. (CVXPY's DPP does not
+        take ``quad_form`` with a parameter matrix, so the problem holds
+        ``||F u||^2`` with ``F = H^(1/2)``: ``m T`` auxiliaries instead of ``n T``.)
+        """
+        C, N, T = self.model_.C_, self.psi0_.shape[0], self.horizon
+        n = C.shape[0]
+        # block t of Bx: C pred[block t+1] (pred's blocks are row blocks of N, so a reshape (T, N, mT))
+        Bx = np.einsum("ij,tjk->tik", C, pred[N:].reshape(T, N, -1)).reshape(n * T, -1)
+        self._Qbar = np.kron(np.eye(T), self.Q_)
+        self._Rbar = np.kron(np.eye(T), self.R_)
+        self._Bx = Bx
+        H = Bx.T @ self._Qbar @ Bx + self._Rbar
+        assign(self.hess_half_, matrix_sqrt(0.5 * (H + H.T)))    # F' F = H (symmetric square root)
+
+    def _set_gradient(self, free) -> None:
+        """Condensed cost, part 2 (per step): ``f`` and ``c0`` of :meth:`_set_hessian`."""
+        C, N, T = self.model_.C_, self.psi0_.shape[0], self.horizon
+        r = (C @ free[N:].reshape(T, N).T).ravel(order="F") - self.x_ref_.value.ravel(order="F")
+        uref = self.u_ref_.value.ravel(order="F")
+        Qr = self._Qbar @ r
+        Ru = self._Rbar @ uref
+        assign(self.grad_, 2.0 * (self._Bx.T @ Qr - Ru))
+        assign(self.cost0_, float(r @ Qr + uref @ Ru))
+
+    def _tube_infeasible(self, psi) -> set:
+        """The tube layers whose problem is infeasible by a cheap certificate (no solve needed).
+
+        For a pair of opposite constraint rows ``p_i = -p_k`` (the two sides
+        of a box, :func:`opposite_row_pairs`), adding the two tightened
+        constraints of step ``t`` cancels the plan:
+        ``Gamma_{i,t} + Gamma_{k,t} <= q_i + q_k``. With ``Gamma = W s``,
+        ``W >= 0``, ``s_j >= 0`` and ``s_0 >= ||[Psi_0 - Psi_0^tr; u_0 - u_0^tr]||
+        >= ||Psi_0 - Psi_0^tr||`` (``S_0 = Psi_0`` is given; the distance
+        bound of ``rkmpc-qp`` is larger still, :meth:`_distance_bound` with a
+        zero input part), every feasible point has
+        ``(W[i,t,0] + W[k,t,0]) ||Psi_0 - Psi_0^tr|| <= q_i + q_k``. If that
+        fails for some pair and ``t``, no plan exists: the robust layer
+        (all ``t``) resp. the ``soft-tube`` layer (hard at ``t = 1``) is
+        infeasible, and is skipped with status ``infeasible``. The test is
+        sufficient, not necessary: a layer it passes is solved as before.
+        """
+        if not self._pairs[0].size:
+            return set()
+        d0 = psi - self.psi_tr_.value[:, 0]
+        s0 = float(self._distance_bound(d0[:, None], np.zeros((self.u_tr_.shape[0], 1)))[0])
+        excess = self._pair_W0 * s0 > self._pairs[2] * (1 + 1e-9) + 1e-9     # (T, pairs)
+        out = set()
+        if np.any(excess):
+            out.add("")
+            if np.any(excess[0]):
+                out.add("soft-tube")
+        return out
 
     def _before_solve(self, lp: "LayerProblem", psi) -> None:
         """Hook run before each layer's solve (``rkmpc-qp``: warm start)."""

@@ -146,6 +146,7 @@ class QPRobustKoopmanMPC(RobustKoopmanMPC):
                  solver: str = "OSQP", solver_options: dict | None = None, **kwargs):
         if str(solver).upper() == "OSQP":
             solver_options = {**OSQP_BUDGET, **(solver_options or {})}
+        kwargs.setdefault("qp_solver", None)   # every layer is a QP here: ``solver`` solves them all
         super().__init__(*args, solver=solver, fast=fast, solver_options=solver_options, **kwargs)
         if norm not in NORMS:
             raise ValueError(f"norm: expected one of {list(NORMS)}, got {norm!r}")

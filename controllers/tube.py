@@ -63,7 +63,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["TubeMatrices", "tube_matrices", "tube_backoffs", "one_step_covered"]
+__all__ = ["TubeMatrices", "tube_matrices", "tube_backoffs", "one_step_covered", "opposite_row_pairs"]
 
 #: Coefficients are capped here (finite data for the solver). A back-off of this size makes every
 #: tightened constraint with offsets below it infeasible, exactly as the uncapped value would.
@@ -174,3 +174,23 @@ def one_step_covered(realised_error, surrogate_error, z, z_tr, L, rtol: float = 
     mismatch = float(np.linalg.norm(np.asarray(realised_error) - np.asarray(surrogate_error)))
     bound = float(L * np.linalg.norm(np.asarray(z) - np.asarray(z_tr)))
     return mismatch <= bound * (1 + rtol) + 1e-12, mismatch, bound
+
+
+def opposite_row_pairs(P, q, rtol: float = 1e-12) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pairs of opposite rows ``P[i] = -P[k]`` (``i < k``) of ``P x <= q``, with their widths ``q_i + q_k``.
+
+    For a box these are the lower and upper bound of each state. Returns
+    ``(i, k, width)`` as arrays (empty when there is no pair).
+    """
+    P = np.asarray(P, dtype=float)
+    q = np.asarray(q, dtype=float)
+    ii, kk = [], []
+    for i in range(P.shape[0]):
+        scale = max(np.max(np.abs(P[i])), 1.0) if P.shape[1] else 1.0
+        for k in range(i + 1, P.shape[0]):
+            if np.all(np.abs(P[i] + P[k]) <= rtol * scale):
+                ii.append(i)
+                kk.append(k)
+                break
+    i, k = np.array(ii, dtype=int), np.array(kk, dtype=int)
+    return i, k, q[i] + q[k]

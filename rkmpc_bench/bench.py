@@ -172,6 +172,12 @@ def _fast_for(problem, solver, options):
     return fast_problem(problem, solver, options)
 
 
+def _solver_of(controller, problem) -> tuple[str, dict]:
+    """The ``(solver, options)`` a controller uses for one of its problems."""
+    pick = getattr(controller, "_solver_for", None)
+    return pick(problem) if pick is not None else (controller.solver, controller.solver_options)
+
+
 def _accepts_fast(cls) -> bool:
     from rkmpc_bench.controllers.registry import accepted_parameters
 
@@ -208,7 +214,7 @@ class _Recorder:
 
     def attach(self) -> None:
         for problem in _problems_of(self.controller):
-            fp = _fast_for(problem, self.controller.solver, self.controller.solver_options)
+            fp = _fast_for(problem, *_solver_of(self.controller, problem))
             if id(fp) in self.wrapped:
                 continue
             self.wrapped[id(fp)] = fp
@@ -385,11 +391,11 @@ def run_bench(config="duffing_paper", seeds=3, steps: int | None = None, control
                     route = contextlib.nullcontext() if native_fast else _route_to_fast()
                     with route:
                         for problem in _problems_of(controller):
-                            _fast_for(problem, controller.solver, controller.solver_options)  # compile
+                            _fast_for(problem, *_solver_of(controller, problem))  # compile
                         gc.collect()
                         rows, final_error = _episode(env, controller, sc, seed, exp.episode_steps, baseline)
                     reached = final_error < exp.reach_tol
-                    fps = [_fast_for(p, controller.solver, controller.solver_options) for p in _problems_of(controller)]
+                    fps = [_fast_for(p, *_solver_of(controller, p)) for p in _problems_of(controller)]
                     for r in rows:
                         r.update(env=exp.env.id, controller=spec.label, scenario=sc.name, seed=seed,
                                  solver=controller.solver, final_error=final_error, reached=reached,

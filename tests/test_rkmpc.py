@@ -296,3 +296,55 @@ def test_condensed_and_sparse_formulations_plan_the_same(case):
             np.testing.assert_allclose(sc.backoffs, ss.backoffs, atol=1e-3)
         obs, *_ = env.step(uc)
     assert "" in layers
+
+
+def test_opposite_row_pairs_of_a_box():
+    from rkmpc_bench.controllers.tube import opposite_row_pairs
+
+    P, q = box_polytope([-3.0, -1.0, -np.inf], [0.75, 2.0, 4.0])
+    i, k, w = opposite_row_pairs(P, q)
+    assert list(zip(i, k)) == [(0, 3), (1, 4)]          # the third state has no lower bound
+    np.testing.assert_allclose(w, [3.75, 3.0])
+    assert opposite_row_pairs(np.zeros((0, 2)), np.zeros(0))[0].size == 0
+
+
+@pytest.mark.parametrize("case", [1, 2])
+def test_tube_infeasibility_certificate_is_sound(case):
+    """Whenever the certificate skips the robust layer, the robust problem is infeasible (solved to check)."""
+    from rkmpc_bench.controllers.mpc import solve_problem
+
+    env, ds, x0, tgt = _duffing(case, max_force=2.0)
+    c = RobustKoopmanMPC(lipschitz="scaled", lipschitz_factor=20.0).fit(ds)   # a wide tube: certificates happen
+    obs, _ = env.reset(options={"initial_state": x0, "target": tgt})
+    c.reset(obs, env.unwrapped.task)
+    certified = 0
+    for _ in range(25):
+        u = c.act(obs)
+        psi = c.psi_
+        if "" in c._tube_infeasible(psi):
+            certified += 1
+            status, _ = solve_problem(c.problem_, "CLARABEL", {})
+            assert status in ("infeasible", "infeasible_inaccurate"), status
+            assert c.last_stats.status == "infeasible" and c.last_stats.fallback != ""
+        obs, *_ = env.step(u)
+    assert certified > 0
+
+
+def test_qp_layers_use_the_qp_solver():
+    env, ds, x0, tgt = _duffing(2)
+    c = RobustKoopmanMPC().fit(ds)
+    solvers = {layer: lp.problem._fast_problem.solver for layer, lp in c.layers_.items()}
+    assert solvers == {"": "CLARABEL", "nominal": "DAQP", "soft": "DAQP"}
+    same = RobustKoopmanMPC(qp_solver=None).fit(ds)
+    assert {lp.problem._fast_problem.solver for lp in same.layers_.values()} == {"CLARABEL"}
+    with pytest.raises(ValueError, match="qp_solver"):
+        RobustKoopmanMPC(qp_solver="NOPE")
+    # the same answers: both controllers in closed loop take the same layers and inputs
+    obs, _ = env.reset(options={"initial_state": x0, "target": tgt})
+    for ctrl in (c, same):
+        ctrl.reset(obs, env.unwrapped.task)
+    for _ in range(15):
+        u1, u2 = c.act(obs), same.act(obs)
+        assert c.last_stats.fallback == same.last_stats.fallback
+        np.testing.assert_allclose(u1, u2, atol=1e-4)
+        obs, *_ = env.step(u1)
