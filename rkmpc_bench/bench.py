@@ -72,17 +72,20 @@ __all__ = ["run_bench", "add_cli", "GOALS", "rebuild_problem", "check_goals", "f
 GOALS = {
     "overhead_max": 1.2,        # per-step wall <= 1.2 x solver time, every controller
     "robust_mean_ms_max": 1.6,  # fastest robust controller, mean wall per step on Duffing
+    "robust_mean_ms_max_quadrotor": 8.0,  # ... and on the quadrotor
     "speedup_min": 8.0,         # >= 8x faster than rebuild-each-step
     "max_over_median_max": 5.0, # max step (after the first) < 5 x median
 }
 
-#: Controllers added to a config's list unless it has them (label, name).
-EXTRA_CONTROLLERS = (("rkmpc-qp", "rkmpc_bench.controllers.rkmpc_qp:QPRobustKoopmanMPC"),)
+#: Controllers added to a config's list unless it has them (label, name, params): the QP variant with
+#: OSQP (warm-started, as the speed issue asks) and with DAQP (a dense active-set solver).
+EXTRA_CONTROLLERS = (
+    ("rkmpc-qp", "rkmpc-qp", {"solver": "OSQP", "solver_options": {}}),
+    ("rkmpc-qp-daqp", "rkmpc-qp", {"solver": "DAQP", "solver_options": {}}),
+)
 
 _CONTROLLER_MODULES = ("rkmpc_bench.controllers.nominal", "rkmpc_bench.controllers.rkmpc_paper",
                        "rkmpc_bench.controllers.rkmpc")
-
-NOMINAL_NAMES = ("nominal-kmpc",)
 
 _SOLVED = ("optimal", "optimal_inaccurate")
 
@@ -170,6 +173,14 @@ def _fast_for(problem, solver, options):
     from rkmpc_bench.controllers.mpc import fast_problem
 
     return fast_problem(problem, solver, options)
+
+
+def _is_robust(controller) -> bool:
+    """Whether a controller is one of the robust Koopman MPCs (the goals single them out)."""
+    from rkmpc_bench.controllers.rkmpc import RobustKoopmanMPC
+    from rkmpc_bench.controllers.rkmpc_paper import PaperRobustKoopmanMPC
+
+    return isinstance(controller, (RobustKoopmanMPC, PaperRobustKoopmanMPC))
 
 
 def _solver_of(controller, problem) -> tuple[str, dict]:
@@ -326,10 +337,10 @@ def _specs(exp, extra):
     from rkmpc_bench.config import ControllerSpec
 
     specs = list(exp.controllers)
-    have = {s.label for s in specs} | {s.name for s in specs}
-    for label, name in extra:
-        if label not in have and name not in have:
-            specs.append(ControllerSpec(name=name, label=label, params={},
+    have = {s.label for s in specs}
+    for label, name, params in extra:
+        if label not in have:
+            specs.append(ControllerSpec(name=name, label=label, params=dict(params),
                                         defaults=dict(specs[0].defaults) if specs else {}))
     return specs
 
@@ -351,8 +362,9 @@ def run_bench(config="duffing_paper", seeds=3, steps: int | None = None, control
         Keep only these controller labels.
     baseline : bool
         Also time the rebuild-each-step baseline on the recorded solves.
-    extra : sequence of (label, name)
-        Controllers added unless the config has them (default: ``rkmpc-qp``).
+    extra : sequence of (label, name, params)
+        Controllers added unless the config has a controller with that label
+        (default: :data:`EXTRA_CONTROLLERS`, ``rkmpc-qp`` with OSQP and with DAQP).
     return_steps : bool
         Also return the per-step table.
 
@@ -396,9 +408,11 @@ def run_bench(config="duffing_paper", seeds=3, steps: int | None = None, control
                         rows, final_error = _episode(env, controller, sc, seed, exp.episode_steps, baseline)
                     reached = final_error < exp.reach_tol
                     fps = [_fast_for(p, *_solver_of(controller, p)) for p in _problems_of(controller)]
+                    robust = _is_robust(controller)
                     for r in rows:
-                        r.update(env=exp.env.id, controller=spec.label, scenario=sc.name, seed=seed,
-                                 solver=controller.solver, final_error=final_error, reached=reached,
+                        r.update(env=exp.env.id, controller=spec.label, scenario=sc.name, seed=seed, robust=robust,
+                                 solver="+".join(dict.fromkeys([controller.solver] + [fp.solver for fp in fps])),
+                                 final_error=final_error, reached=reached,
                                  native=all(fp.native for fp in fps))
                     step_rows.extend(rows)
                     if progress:
@@ -458,6 +472,7 @@ def _summarise(steps: pd.DataFrame, baseline: bool) -> pd.DataFrame:
         sv = 1e3 * rest.solver_s.to_numpy()
         row = {
             "env": env, "controller": ctrl, "solver": g.solver.iloc[0], "native": bool(g.native.all()),
+            "robust": bool(g.robust.iloc[0]) if "robust" in g else False,
             "episodes": int(first.shape[0]), "steps": int(rest.shape[0]),
             "first_ms": 1e3 * float(first.wall_s.mean()),
             "wall_min_ms": float(np.min(w)), "wall_median_ms": float(np.median(w)),
@@ -508,12 +523,14 @@ def check_goals(df: pd.DataFrame) -> list[tuple[str, bool, str]]:
                     bool(r.overhead <= GOALS["overhead_max"]),
                     f"{r.overhead:.2f}x (median {r.overhead_median:.2f}x); solve path alone {r.solve_overhead:.2f}x, "
                     f"the controller's own work {r.own_mean_ms:.2f} ms/step"))
-    robust = df[~df.controller.isin(NOMINAL_NAMES) & df.env.str.contains("Duffing")]
-    if len(robust):
-        best = robust.loc[robust.wall_mean_ms.idxmin()]
-        res.append((f"fastest robust controller <= {GOALS['robust_mean_ms_max']} ms mean per step (Duffing)",
-                    bool(best.wall_mean_ms <= GOALS["robust_mean_ms_max"]),
-                    f"{best.controller}: {best.wall_mean_ms:.2f} ms (CPU {best.cpu_mean_ms:.2f} ms)"))
+    for env_key, goal_key, env_name in (("Duffing", "robust_mean_ms_max", "Duffing"),
+                                        ("Quadrotor", "robust_mean_ms_max_quadrotor", "quadrotor")):
+        robust = df[df.robust & df.env.str.contains(env_key)]
+        if len(robust):
+            best = robust.loc[robust.wall_mean_ms.idxmin()]
+            res.append((f"fastest robust controller <= {GOALS[goal_key]} ms mean per step ({env_name})",
+                        bool(best.wall_mean_ms <= GOALS[goal_key]),
+                        f"{best.controller}: {best.wall_mean_ms:.2f} ms (CPU {best.cpu_mean_ms:.2f} ms)"))
     if "speedup" in df:
         for _, r in df.iterrows():
             res.append((f"{r.controller}: >= {GOALS['speedup_min']:.0f}x faster than rebuild-each-step",

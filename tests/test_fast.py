@@ -289,7 +289,11 @@ def test_bench_runs_and_reports(tmp_path):
     from rkmpc_bench.bench import check_goals, format_report, run_bench
 
     df = run_bench("duffing_paper", seeds=1, steps=4, controllers=["nominal-kmpc", "rkmpc-qp"])
-    assert set(df.controller) == {"nominal-kmpc", "rkmpc-qp"}
+    assert set(df.controller) == {"nominal-kmpc", "rkmpc-qp", "rkmpc-qp-daqp"}   # names select every variant
+    assert df.set_index("controller").solver.to_dict() == {"nominal-kmpc": "ECOS", "rkmpc-qp": "OSQP",
+                                                           "rkmpc-qp-daqp": "DAQP"}
+    assert df.set_index("controller").robust.to_dict() == {"nominal-kmpc": False, "rkmpc-qp": True,
+                                                           "rkmpc-qp-daqp": True}
     for col in ("first_ms", "wall_median_ms", "wall_p95_ms", "solver_mean_ms", "overhead", "speedup",
                 "baseline_mean_ms", "max_over_median", "cpu", "cpu_count", "cvxpy"):
         assert col in df
