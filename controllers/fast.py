@@ -655,12 +655,15 @@ class FastProblem:
         """
         n, m = self.n_vars, self.n_constraints
         q, b = v[self._sl_q], v[self._sl_b]
-        H = np.zeros((n, n))
+        # dense arrays kept between solves: every structural nonzero is rewritten, the rest stays 0
+        # (DAQP does not modify its inputs)
+        if getattr(self, "_daqp_H", None) is None:
+            self._daqp_H, self._daqp_A = np.zeros((n, n)), np.zeros((m, n))
+        H, A = self._daqp_H, self._daqp_A
         r, c = self._P_rc
         Pd = v[self._sl_P]
         H[r, c] = Pd
         H[c, r] = Pd
-        A = np.zeros((m, n))
         A[self._A_rc] = v[self._sl_A]
         nb = self._daqp_nb
         upper = self._daqp_upper.copy()

@@ -606,12 +606,19 @@ class RobustKoopmanMPC(KoopmanMPC):
         C, N, T = self.model_.C_, self.psi0_.shape[0], self.horizon
         n = C.shape[0]
         # block t of Bx: C pred[block t+1] (pred's blocks are row blocks of N, so a reshape (T, N, mT))
-        Bx = np.einsum("ij,tjk->tik", C, pred[N:].reshape(T, N, -1)).reshape(n * T, -1)
-        self._Qbar = np.kron(np.eye(T), self.Q_)
-        self._Rbar = np.kron(np.eye(T), self.R_)
+        Bx_t = np.einsum("ij,tjk->tik", C, pred[N:].reshape(T, N, -1))     # (T, n, mT)
+        Bx = Bx_t.reshape(n * T, -1)
+        if getattr(self, "_Qbar", None) is None or self._Qbar.shape[0] != n * T:
+            self._Qbar = np.kron(np.eye(T), self.Q_)
+            self._Rbar = np.kron(np.eye(T), self.R_)
         self._Bx = Bx
-        H = Bx.T @ self._Qbar @ Bx + self._Rbar
-        assign(self.hess_half_, matrix_sqrt(0.5 * (H + H.T)))    # F' F = H (symmetric square root)
+        H = np.einsum("tik,ij,tjl->kl", Bx_t, self.Q_, Bx_t, optimize=True) + self._Rbar   # Bx' Qbar Bx + Rbar
+        H = 0.5 * (H + H.T)
+        try:
+            F = np.linalg.cholesky(H).T          # F' F = H; R > 0 makes H positive definite
+        except np.linalg.LinAlgError:
+            F = matrix_sqrt(H)                   # R = 0 allowed: H only semidefinite
+        assign(self.hess_half_, F)
 
     def _set_gradient(self, free) -> None:
         """Condensed cost, part 2 (per step): ``f`` and ``c0`` of :meth:`_set_hessian`."""

@@ -137,9 +137,9 @@ def test_tube_matrices_match_their_definition(seed, N, T, L):
         for t in range(1, T + 1):
             for j in range(t):
                 W[i, t - 1] += np.linalg.norm(rows[i] @ AkE[t - 1 - j]) * M[j]
-    np.testing.assert_allclose(tm.D, D, rtol=1e-8, atol=1e-12)
-    np.testing.assert_allclose(tm.M, M, rtol=1e-8, atol=1e-12)
-    np.testing.assert_allclose(tm.W, W, rtol=1e-8, atol=1e-12)
+    # the explicit inverse leaves rounding-level entries where the exact result is 0 (above the diagonal)
+    for got, want in ((tm.D, D), (tm.M, M), (tm.W, W)):
+        np.testing.assert_allclose(got, want, rtol=1e-8, atol=1e-10 * max(1.0, float(np.max(np.abs(want)))))
 
 
 def _duffing(case=2, seed=0, **kw):
