@@ -52,7 +52,12 @@ What differs from RK-MPC as printed (``rkmpc-paper``), and why:
    ``default``     the input set's Chebyshev centre (base class)
    ==============  ==========================================================
 
-   The slack actually used is reported per step (``slack``).
+   The slack actually used is reported per step (``slack``). A tube layer
+   that a cheap certificate proves infeasible (the back-offs of a box's two
+   sides already exceed its width at the current distance to the data,
+   :meth:`RobustKoopmanMPC._tube_infeasible`) is skipped without a solve;
+   the layers that are QPs go to ``qp_solver`` (DAQP by default). Neither
+   changes which layer answers or what it plans, only how long it takes.
 
    The default order is ``nominal, soft``. The order ``soft-tube, nominal,
    soft`` (the first layer keeping the tube's first step hard and the rest
