@@ -36,26 +36,19 @@
 #     9/10 (median 0.22, 0.18, 0.20 m); 1 x 300 kept. Then tested once on fresh seeds
 #     200-219: 19/20 within 0.3 m, median 0.18 m, no violation, all level.
 #
-# Measured with this file (`rkmpc-bench run`, 39 s): nominal-kmpc 0/10 violating
-# runs, 8/10 reached (seeds 0-4, tuned on: 5/5; seeds 5-9, not tuned on: 3/5, final
-# position error 0.89 and 0.38 m in the two misses), median final position error
-# 0.18 m, 17.5 ms per step (CLARABEL solver 16.5 ms); pid-hover 10/10 (0.041 m).
+# Measured with this file before rkmpc was added (`rkmpc-bench run`, 39 s):
+# nominal-kmpc 0/10 violating runs, 8/10 reached (seeds 0-4, tuned on: 5/5; seeds
+# 5-9, not tuned on: 3/5, final position error 0.89 and 0.38 m in the two misses),
+# median final position error 0.18 m; pid-hover 10/10 (0.041 m).
 #
-# Controllers: nominal-kmpc and the reference pid-hover. rkmpc and rkmpc-paper are
-# not listed (measured on these data, seeds 0-4, with this file's defaults):
-#   - rkmpc crashed in 4 of 5 runs (fell below z = 0 after 88-113 steps, up to 56 m
-#     outside the region) and reached in 1 (0.19 m), at 196 ms per step. Its tube
-#     grows about 3x per step with the Lipschitz estimate near 1, so the robust
-#     problem is never feasible; its 'nominal' and 'soft' fallback layers keep the
-#     tightened constraints with a slack bounded by 1e4, so they fail too: in the 4
-#     crashes the 'nominal' layer answered only in the first 1-14 steps (the online
-#     estimate rose from 0.25-0.36 offline to 2.7-4.4), the last plan then ran open
-#     loop for 14 steps, then equal rpm, and the tilted, rotating drone tumbled. With the tube dropped in those two layers (a core change, tried
-#     as a patch outside the suite) it reached 5/5 (median 0.18 m, no violation),
-#     solving only the 'nominal' layer at every step, at 227 ms per step.
-#   - rkmpc-paper never solved (18) and hovered at the start, 50 ms per step.
-# Either would take this run from under a minute to 5-10 minutes. Add
-# `- {name: rkmpc}` to the list to see it.
+# rkmpc (added once its layers were fast: condensed problems, DAQP for the QP
+# layers, the box-width certificate that skips its robust problem): its tube grows
+# about 3x per step with the Lipschitz estimate near 1, so the robust problem is
+# infeasible at every step and the 'nominal' layer (the untightened constraints,
+# no tube) plans every step. Measured on seeds 0-9 before adding it: 0/10
+# violating, 10/10 reached, median 0.20 m, 5 ms per step. (Earlier versions kept
+# the tube in the fallback layers and crashed in 4/5 runs, then took ~230 ms per
+# step; see the README.) rkmpc-paper never solves (18) here and hovers at the start.
 name: quadrotor_waypoint_more_data
 env: {id: rkmpc_bench/Quadrotor-v0}
 episode_steps: 200
@@ -81,4 +74,5 @@ scenarios:
     target: [5.0, 5.0, 70.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
 controllers:
   - {name: nominal-kmpc}
+  - {name: rkmpc}
   - {name: pid-hover}
