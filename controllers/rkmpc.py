@@ -80,11 +80,10 @@ from __future__ import annotations
 
 import cvxpy as cp
 import numpy as np
-import scipy.linalg
 
 from dataclasses import dataclass, field
 
-from rkmpc_bench.koopman import (RIDGE_GRID, amplifies, free_response, lipschitz_lower_bound, prediction_matrix,
+from rkmpc_bench.koopman import (RIDGE_GRID, LipschitzPool, amplifies, free_response, prediction_matrix,
                                  steady_state, validated_lipschitz)
 
 from .base import StepStats
@@ -390,6 +389,7 @@ class RobustKoopmanMPC(KoopmanMPC):
         self._b = self._b0.copy()
         self.ridge_online_ = self.ridge_
         self.pool_E_ = m.errors_train_.copy()
+        self._lip_pool = LipschitzPool(self.pool_Z_) if self.online == "refit" else None
         self.L_ = self.L_offline_
         self.offset_ = np.zeros(m.C_.shape[0])
         self._prev = None  # (z_t, eps_sur_0, z_tr_0, L) of the last step, for coverage
@@ -473,7 +473,8 @@ class RobustKoopmanMPC(KoopmanMPC):
                 Zp, N = self.pool_Z_, self.psi_.shape[0]
                 self.pool_E_ = self.pool_X_ - Zp[:, :N] @ self.A_data_.T - Zp[:, N:] @ self.B_data_.T
                 self.offset_ = self.pool_E_[-1]
-                L_pool = float(lipschitz_lower_bound(self.pool_Z_, self.pool_E_))
+                self._lip_pool.add(z)                       # (9) over the pool, z-distances kept
+                L_pool = self._lip_pool.bound(self.pool_E_)
                 changed = True
             else:
                 self.pool_E_ = np.vstack([self.pool_E_, err])
@@ -506,8 +507,7 @@ class RobustKoopmanMPC(KoopmanMPC):
         lam = self.ridge_online_
         while True:
             G = self._G + lam * np.eye(p)
-            Wt = scipy.linalg.solve(G, self._b, assume_a="pos") if lam > 0 \
-                else np.linalg.lstsq(G, self._b, rcond=None)[0]
+            Wt = np.linalg.solve(G, self._b) if lam > 0 else np.linalg.lstsq(G, self._b, rcond=None)[0]
             A_data, B_data = Wt[:N].T.copy(), Wt[N:].T.copy()
             A = self.lifting_.assemble(A_data, B_data)[0]
             if not grid or not amplifies(A):
@@ -617,7 +617,8 @@ class RobustKoopmanMPC(KoopmanMPC):
             self._Qbar = np.kron(np.eye(T), self.Q_)
             self._Rbar = np.kron(np.eye(T), self.R_)
         self._Bx = Bx
-        H = np.einsum("tik,ij,tjl->kl", Bx_t, self.Q_, Bx_t, optimize=True) + self._Rbar   # Bx' Qbar Bx + Rbar
+        QBx = np.matmul(self.Q_, Bx_t).reshape(n * T, -1)               # Qbar Bx, block by block
+        H = Bx.T @ QBx + self._Rbar                                         # Bx' Qbar Bx + Rbar
         H = 0.5 * (H + H.T)
         try:
             F = np.linalg.cholesky(H).T          # F' F = H; R > 0 makes H positive definite

@@ -64,6 +64,7 @@ __all__ = [
     "KoopmanModel",
     "NotFittedError",
     "lipschitz_lower_bound",
+    "LipschitzPool",
     "HISTORY_OPTIONS",
     "steady_state",
     "prediction_matrix",
@@ -651,6 +652,117 @@ def lipschitz_lower_bound(Z, errors, chunk: int = 2048, return_pair: bool = Fals
                     if r > best:
                         best, best_pair = r, (int(ii[k] + a0), int(jj[k] + b0))
     return (best, best_pair) if return_pair else best
+
+
+class LipschitzPool:
+    """The sample Lipschitz constant (9) over a growing pool whose errors change (online refit).
+
+    ``lipschitz_lower_bound(Z, E)`` recomputes every pairwise ``z``-distance at
+    each call, though online only one point joins the pool per step while
+    *all* errors change (a refit changes every residual). This keeps, for all
+    pairs ``i < j``, the reciprocal squared ``z``-distance (``n x n``, zero on
+    and below the diagonal), extends it by one exact row per :meth:`add`
+    (explicit differences, ``O(n p)``), and per :meth:`bound` forms only the
+    squared error distances (a Gram product of the ``n x q`` errors) and one
+    elementwise product: the same maximum as :func:`lipschitz_lower_bound` on
+    the same data (tested), with a few ``n x n`` passes instead of a dozen.
+
+    Accuracy: the ``z``-distances are exact (the initial ones by the Gram
+    trick, with every pair whose squared distance is below ``1e-6
+    (||z_i||^2 + ||z_j||^2)`` recomputed from explicit differences, as in
+    :func:`lipschitz_lower_bound`); such near pairs are kept apart and get
+    exact error distances at every :meth:`bound`, and the maximising pair is
+    recomputed exactly. Zero ``z``-distance with different errors gives ``inf``.
+    """
+
+    def __init__(self, Z):
+        Z = _as_rows(Z, None, "Z")
+        n = Z.shape[0]
+        self._cap = max(16, 2 * n)
+        self._inv = np.zeros((self._cap, self._cap))
+        self._near_i: list[int] = []
+        self._near_j: list[int] = []
+        self._near_dz: list[float] = []
+        self._Z = np.empty((self._cap, Z.shape[1]))
+        self._Z[:n] = Z
+        self._n = n
+        if n > 1:
+            Zc = Z - Z.mean(axis=0)
+            zsq = np.einsum("ij,ij->i", Zc, Zc)
+            dz = zsq[:, None] + zsq[None, :] - 2.0 * (Zc @ Zc.T)
+            near = np.triu(dz <= _GRAM_REL_TOL * (zsq[:, None] + zsq[None, :]), 1)
+            ii, jj = np.nonzero(near)
+            d = Z[ii] - Z[jj]
+            self._add_near(ii, jj, np.einsum("ij,ij->i", d, d))
+            far = np.triu(~near, 1)
+            self._inv[:n, :n] = np.where(far, 1.0 / np.where(far, dz, 1.0), 0.0)
+
+    def _add_near(self, ii, jj, dz) -> None:
+        self._near_i += [int(v) for v in ii]
+        self._near_j += [int(v) for v in jj]
+        self._near_dz += [float(v) for v in dz]
+
+    @property
+    def n(self) -> int:
+        return self._n
+
+    def add(self, z) -> None:
+        """Append one point ``z`` (its exact squared distances to every point)."""
+        z = _as_vector(z, self._Z.shape[1], "z")
+        n = self._n
+        if n + 1 > self._cap:
+            cap = 2 * self._cap
+            inv = np.zeros((cap, cap))
+            inv[:n, :n] = self._inv[:n, :n]
+            Zg = np.empty((cap, self._Z.shape[1]))
+            Zg[:n] = self._Z[:n]
+            self._inv, self._Z, self._cap = inv, Zg, cap
+        if n:
+            d = self._Z[:n] - z
+            row = np.einsum("ij,ij->i", d, d)
+            mean = (self._Z[:n].sum(axis=0) + z) / (n + 1)
+            zc = np.einsum("ij,ij->i", self._Z[:n] - mean, self._Z[:n] - mean)
+            znew = float((z - mean) @ (z - mean))
+            near = row <= _GRAM_REL_TOL * (zc + znew)
+            self._inv[:n, n] = np.where(near, 0.0, 1.0 / np.where(near, 1.0, row))
+            idx = np.flatnonzero(near)
+            self._add_near(idx, np.full(idx.size, n), row[idx])
+        self._Z[n] = z
+        self._n = n + 1
+
+    def bound(self, errors) -> float:
+        """``max_{i != j} ||e_i - e_j|| / ||z_i - z_j||`` over the pool, as :func:`lipschitz_lower_bound`."""
+        n = self._n
+        E = _as_rows(errors, None, "errors")
+        if E.shape[0] != n:
+            raise ValueError(f"errors: expected {n} rows (one per pool point), got {E.shape[0]}")
+        if n < 2:
+            return 0.0
+        best = 0.0
+        if self._near_i:                                    # near pairs: exact error distances
+            ii, jj = np.array(self._near_i), np.array(self._near_j)
+            dz = np.array(self._near_dz)
+            d = E[ii] - E[jj]
+            de = np.einsum("ij,ij->i", d, d)
+            if np.any((dz == 0.0) & (de > 0.0)):
+                return float("inf")
+            ok = dz > 0.0
+            if np.any(ok):
+                best = float(np.sqrt(np.max(de[ok] / dz[ok])))
+        Ec = E - E.mean(axis=0)
+        esq = np.einsum("ij,ij->i", Ec, Ec)
+        ratio = Ec @ Ec.T                                    # -> squared error distance / squared z-distance
+        ratio *= -2.0
+        ratio += esq[:, None]
+        ratio += esq[None, :]
+        ratio *= self._inv[:n, :n]                           # 0 for near pairs and i >= j
+        k = int(np.argmax(ratio))
+        if ratio.flat[k] > 0.0:
+            i, j = divmod(k, n)
+            d = E[i] - E[j]                                  # the maximising pair, exactly
+            dzij = self._Z[i] - self._Z[j]
+            best = max(best, float(np.sqrt((d @ d) / (dzij @ dzij))))
+        return best
 
 
 # ----------------------------------------------------------------------------

@@ -390,3 +390,34 @@ def test_constructor_only_stores_arguments():
     model = KoopmanModel(lifting=lift, d_x=-5, ridge=-1.0)  # validated in fit, not here
     assert model.lifting is lift and model.d_x == -5 and model.ridge == -1.0
     assert not [k for k in vars(model) if k.endswith("_")]
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 10_000), n0=st.integers(0, 40), p=st.integers(1, 8), q=st.integers(1, 3),
+       adds=st.integers(0, 30))
+def test_lipschitz_pool_equals_the_batch_bound(seed, n0, p, q, adds):
+    """LipschitzPool (cached z-distances, one row per point) gives lipschitz_lower_bound's value."""
+    from rkmpc_bench.koopman import LipschitzPool
+
+    rng = np.random.default_rng(seed)
+    Z = rng.normal(size=(n0, p))
+    pool = LipschitzPool(Z)
+    for k in range(adds):
+        if k % 5 == 4 and len(Z):                      # near-duplicates and exact duplicates
+            z = Z[rng.integers(len(Z))] + (1e-9 * rng.normal(size=p) if k % 10 == 4 else 0.0)
+        else:
+            z = rng.normal(size=p)
+        pool.add(z)
+        Z = np.vstack([Z, z])
+    assert pool.n == len(Z)
+    E = rng.normal(size=(len(Z), q))
+    want = lipschitz_lower_bound(Z, E) if len(Z) else 0.0
+    got = pool.bound(E)
+    if np.isinf(want):
+        assert np.isinf(got)
+    else:
+        assert got == pytest.approx(want, rel=1e-9, abs=1e-12)
+    # equal errors at duplicate points: finite, as the batch bound
+    if len(Z) > 1:
+        E2 = Z[:, :1] * 0.3
+        assert pool.bound(E2) == pytest.approx(lipschitz_lower_bound(Z, E2), rel=1e-9, abs=1e-12)
