@@ -42,9 +42,8 @@ versions from :func:`rkmpc_bench.io.environment_record`) goes with the figures.
   ``solve_overhead = mean solve_wall / mean solver`` is the overhead of the
   solve path alone (parameter push, solver call, unpacking).
 
-Every ``KoopmanMPC`` controller takes ``fast=True``; a controller class
-without that option has its module-level ``solve_problem`` routed to a cached
-``FastProblem`` while its episode runs (restored afterwards).
+Every ``KoopmanMPC`` controller runs with ``fast=True``. A controller
+without CVXPY problems (``pid-hover``) is timed around ``act`` only.
 
 For OSQP the ``cvxpy-DPP`` column calls CVXPY with ``warm_start=False``:
 CVXPY's in-place OSQP updates can be rejected by OSQP 1.1's data validation
@@ -53,9 +52,7 @@ for stale data; a fresh setup per solve is CVXPY's correct path there.
 """
 from __future__ import annotations
 
-import contextlib
 import gc
-import importlib
 import json
 import os
 import time
@@ -83,9 +80,6 @@ EXTRA_CONTROLLERS = (
     ("rkmpc-qp", "rkmpc-qp", {"solver": "OSQP", "solver_options": {}}),
     ("rkmpc-qp-daqp", "rkmpc-qp", {"solver": "DAQP", "solver_options": {}}),
 )
-
-_CONTROLLER_MODULES = ("rkmpc_bench.controllers.nominal", "rkmpc_bench.controllers.rkmpc_paper",
-                       "rkmpc_bench.controllers.rkmpc")
 
 _SOLVED = ("optimal", "optimal_inaccurate")
 
@@ -193,24 +187,6 @@ def _accepts_fast(cls) -> bool:
     from rkmpc_bench.controllers.registry import accepted_parameters
 
     return "fast" in accepted_parameters(cls)
-
-
-@contextlib.contextmanager
-def _route_to_fast():
-    """While active, the controllers' ``solve_problem`` uses the cached FastProblem of each problem."""
-    def fast_solve_problem(problem, solver, options):
-        return _fast_for(problem, solver, options).solve()
-
-    saved = []
-    for name in _CONTROLLER_MODULES:
-        mod = importlib.import_module(name)
-        saved.append((mod, mod.solve_problem))
-        mod.solve_problem = fast_solve_problem
-    try:
-        yield
-    finally:
-        for mod, fn in saved:
-            mod.solve_problem = fn
 
 
 class _Recorder:
@@ -395,23 +371,21 @@ def run_bench(config="duffing_paper", seeds=3, steps: int | None = None, control
                 dataset = _collect(exp, env, sc, seed)
                 for spec in exp.controllers:
                     cls = _resolve(spec)
-                    native_fast = _accepts_fast(cls)
-                    if native_fast:
+                    if _accepts_fast(cls):
                         spec = replace(spec, params={**spec.params, "fast": True})
                     controller = spec.make()
                     controller.fit(dataset)
-                    route = contextlib.nullcontext() if native_fast else _route_to_fast()
-                    with route:
-                        for problem in _problems_of(controller):
-                            _fast_for(problem, *_solver_of(controller, problem))  # compile
-                        gc.collect()
-                        rows, final_error = _episode(env, controller, sc, seed, exp.episode_steps, baseline)
+                    for problem in _problems_of(controller):
+                        _fast_for(problem, *_solver_of(controller, problem))  # compile
+                    gc.collect()
+                    rows, final_error = _episode(env, controller, sc, seed, exp.episode_steps, baseline)
                     reached = final_error < exp.reach_tol
                     fps = [_fast_for(p, *_solver_of(controller, p)) for p in _problems_of(controller)]
                     robust = _is_robust(controller)
                     for r in rows:
                         r.update(env=exp.env.id, controller=spec.label, scenario=sc.name, seed=seed, robust=robust,
-                                 solver="+".join(dict.fromkeys([controller.solver] + [fp.solver for fp in fps])),
+                                 solver="+".join(dict.fromkeys([getattr(controller, "solver", "-")]
+                                                               + [fp.solver for fp in fps])),
                                  final_error=final_error, reached=reached,
                                  native=all(fp.native for fp in fps))
                     step_rows.extend(rows)
@@ -426,7 +400,7 @@ def run_bench(config="duffing_paper", seeds=3, steps: int | None = None, control
     df = _summarise(steps_df, baseline)
     for key in ("cpu", "cpu_count", "python", "load_avg_before", "load_avg_after"):
         df[key] = machine.get(key)
-    for pkg in ("cvxpy", "ecos", "clarabel", "osqp", "numpy", "scipy"):
+    for pkg in ("cvxpy", "ecos", "clarabel", "osqp", "daqp", "numpy", "scipy"):
         df[pkg] = machine["packages"].get(pkg)
     df.attrs["machine"] = machine
     return (df, steps_df) if return_steps else df
@@ -503,7 +477,8 @@ def _summarise(steps: pd.DataFrame, baseline: bool) -> pd.DataFrame:
                 "baseline_solve_mean_ms": float(np.mean(b)),
                 "baseline_solver_mean_ms": 1e3 * float(rest.baseline_solver_s.mean()),
                 "speedup": float(np.mean(b_step) / np.mean(w)),
-                "speedup_solve": float(np.mean(b) / (1e3 * rest.solve_wall_s.mean())),
+                "speedup_solve": (float(np.mean(b) / (1e3 * rest.solve_wall_s.mean()))
+                                  if rest.solve_wall_s.mean() > 0 else float("nan")),
                 "baseline_status_agree": float(g.status_agree.mean()),
                 "baseline_max_du": float(g.max_du.max()),
                 "dpp_mean_ms": float(np.mean(w - 1e3 * rest.solve_wall_s.to_numpy() + 1e3 * rest.dpp_s.to_numpy())),
@@ -576,7 +551,7 @@ def format_report(df: pd.DataFrame) -> str:
     lines = [
         f"machine: {m.get('cpu')} x {m.get('cpu_count')} cores, Python {m.get('python')}, "
         f"load average {m.get('load_avg_before', float('nan')):.2f} before / {m.get('load_avg_after', float('nan')):.2f} after",
-        "packages: " + ", ".join(f"{k} {pk.get(k)}" for k in ("cvxpy", "ecos", "clarabel", "osqp", "numpy", "scipy")),
+        "packages: " + ", ".join(f"{k} {pk.get(k)}" for k in ("cvxpy", "ecos", "clarabel", "osqp", "daqp", "numpy", "scipy")),
         "per-step times in ms over the steps after the first ('first' = mean first step); cpu = the thread's CPU "
         "time (not inflated by other processes); rebuild = the same problems constructed anew from numpy data "
         "and solved each step",

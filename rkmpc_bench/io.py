@@ -14,7 +14,7 @@ import yaml
 
 __all__ = ["write_csv_atomic", "write_text_atomic", "write_bytes_atomic", "environment_record", "write_metadata"]
 
-_PACKAGES = ("rkmpc-bench", "numpy", "scipy", "cvxpy", "ecos", "clarabel", "scs", "osqp",
+_PACKAGES = ("rkmpc-bench", "numpy", "scipy", "cvxpy", "ecos", "clarabel", "scs", "osqp", "daqp",
              "gymnasium", "pandas", "matplotlib", "pyyaml", "pybullet")
 
 

@@ -444,7 +444,7 @@ def steady_state(lifting: "HankelLifting", A_data, B_data, x_st, offset=None) ->
     Returns ``(psi_st, u_st, residual_norm)``.
     """
     x_st = _as_vector(x_st, lifting.n, "x_st")
-    n, m = lifting.n, lifting.m
+    n = lifting.n
     d = np.zeros(n) if offset is None else _as_vector(offset, n, "offset")
     # Psi_st = Mx x_st + Mu u_st (the equilibrium is linear in both); the maps depend on the lifting only
     Mx, Mu = _equilibrium_maps(lifting)

@@ -335,3 +335,18 @@ def test_full_quadratic_form():
             assert fp.solve()[0] == "optimal"
             np.testing.assert_allclose(x.value, ref, atol=1e-4)
             assert fp.objective == pytest.approx(v, rel=1e-5, abs=1e-6)
+
+
+def test_bench_times_a_controller_without_problems():
+    """A controller with no CVXPY problem (here the open loop) is timed around act, with no solver figures."""
+    from dataclasses import replace
+
+    from rkmpc_bench.bench import run_bench
+    from rkmpc_bench.config import ControllerSpec
+
+    exp = _exp()
+    exp = replace(exp, controllers=(ControllerSpec(name="zero", label="zero"),))
+    df = run_bench(exp, seeds=1, steps=3, extra=())
+    row = df.set_index("controller").loc["zero"]
+    assert row.steps == 2 * 2 and row.solver_mean_ms == 0.0 and not row.robust
+    assert np.isfinite(row.wall_mean_ms) and np.isnan(row.overhead)
