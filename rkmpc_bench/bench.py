@@ -493,7 +493,8 @@ def _summarise(steps: pd.DataFrame, baseline: bool) -> pd.DataFrame:
 def check_goals(df: pd.DataFrame) -> list[tuple[str, bool, str]]:
     """``(goal, met, detail)`` for each goal of :data:`GOALS`."""
     res = []
-    for _, r in df.iterrows():
+    solving = df[df.solver_mean_ms > 0]    # the solver-time goals concern controllers that solve problems
+    for _, r in solving.iterrows():
         res.append((f"{r.controller}: wall <= {GOALS['overhead_max']}x solver",
                     bool(r.overhead <= GOALS["overhead_max"]),
                     f"{r.overhead:.2f}x (median {r.overhead_median:.2f}x); solve path alone {r.solve_overhead:.2f}x, "
@@ -507,13 +508,13 @@ def check_goals(df: pd.DataFrame) -> list[tuple[str, bool, str]]:
                         bool(best.wall_mean_ms <= GOALS[goal_key]),
                         f"{best.controller}: {best.wall_mean_ms:.2f} ms (CPU {best.cpu_mean_ms:.2f} ms)"))
     if "speedup" in df:
-        for _, r in df.iterrows():
+        for _, r in solving.iterrows():
             res.append((f"{r.controller}: >= {GOALS['speedup_min']:.0f}x faster than rebuild-each-step",
                         bool(r.speedup >= GOALS["speedup_min"]),
                         f"{r.speedup:.1f}x per step, {r.speedup_solve:.1f}x on the solve path "
                         f"(at most {r.baseline_mean_ms / r.solver_mean_ms:.1f}x with zero overhead: "
                         f"rebuild {r.baseline_mean_ms:.2f} ms / solver {r.solver_mean_ms:.2f} ms)"))
-    for _, r in df.iterrows():
+    for _, r in solving.iterrows():
         res.append((f"{r.controller}: max step < {GOALS['max_over_median_max']:.0f}x median",
                     bool(r.max_over_median < GOALS["max_over_median_max"]),
                     f"{r.max_over_median:.1f}x (CPU time: {r.cpu_max_over_median:.1f}x)"))
@@ -578,14 +579,17 @@ def cmd_bench(args) -> int:
     except ConfigError as exc:
         print(f"rkmpc-bench: config error: {exc}", file=sys.stderr)
         return 2
-    print(format_report(df))
-    if args.output:
+    if args.output:  # the tables first: a failure while formatting must not lose a long run
         out = Path(args.output)
         write_csv_atomic(df, out)
         if args.steps_output:
             write_csv_atomic(steps, Path(args.steps_output))
         write_text_atomic(out.with_suffix(".machine.json"), json.dumps(df.attrs["machine"], indent=2, default=str) + "\n")
-        print(f"\nwritten: {out} (+ {out.with_suffix('.machine.json').name})")
+    report = format_report(df)
+    print(report)
+    if args.output:
+        write_text_atomic(out.with_suffix(".txt"), report + "\n")
+        print(f"\nwritten: {out} (+ {out.with_suffix('.machine.json').name}, {out.with_suffix('.txt').name})")
     return 0
 
 

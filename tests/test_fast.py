@@ -350,3 +350,7 @@ def test_bench_times_a_controller_without_problems():
     row = df.set_index("controller").loc["zero"]
     assert row.steps == 2 * 2 and row.solver_mean_ms == 0.0 and not row.robust
     assert np.isfinite(row.wall_mean_ms) and np.isnan(row.overhead)
+    from rkmpc_bench.bench import check_goals, format_report
+
+    assert not any(goal.startswith("zero:") for goal, _, _ in check_goals(df))   # no solver goals for it
+    assert "zero" in format_report(df)
