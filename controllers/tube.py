@@ -59,6 +59,7 @@ a valid Lipschitz constant where the system goes (see ``coverage``).
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -99,6 +100,22 @@ class TubeMatrices:
         return self.D @ (self.M @ np.asarray(s, dtype=float))
 
 
+def _finite(X: np.ndarray) -> np.ndarray:
+    """``X`` with NaN and +inf replaced by the cap (an overflowed coefficient is a huge one)."""
+    return X if np.isfinite(X).all() else np.nan_to_num(X, nan=_HUGE, posinf=_HUGE)
+
+
+@functools.lru_cache(maxsize=16)
+def _lags(T: int) -> tuple[np.ndarray, np.ndarray]:
+    """Index arrays of the tube for horizon ``T`` (read-only): ``max(t - 1 - j, 0)`` and ``j < t``, ``t = 0..T``."""
+    lag = np.arange(T + 1)[:, None] - 1 - np.arange(T)[None, :]
+    past = lag >= 0
+    idx = np.where(past, lag, 0)
+    idx.flags.writeable = False
+    past.flags.writeable = False
+    return idx, past
+
+
 def tube_matrices(A: np.ndarray, E: np.ndarray, rows: np.ndarray, L: float, T: int) -> TubeMatrices:
     """Coefficient matrices of the tube bound (module docstring) for horizon ``T``.
 
@@ -128,9 +145,8 @@ def tube_matrices(A: np.ndarray, E: np.ndarray, rows: np.ndarray, L: float, T: i
     gram = np.einsum("kni,knj->kij", AkE, AkE)
     op = np.sqrt(np.clip(np.linalg.eigvalsh(gram)[:, -1], 0.0, None))
     G = np.linalg.norm(np.einsum("in,knm->ikm", rows, AkE), axis=2)         # G[i, k] = ||p_i' C A^k E||
-    lag = np.arange(T + 1)[:, None] - 1 - np.arange(T)[None, :]              # lag[t, j] = t - 1 - j
-    past = lag >= 0                                                          # j < t
-    D = np.where(past, op[np.where(past, lag, 0)], 0.0)                      # D[t, j] = ||A^(t-1-j) E||_op
+    lag_idx, past = _lags(T)                # lag[t, j] = t - 1 - j (clipped at 0), past = j < t
+    D = np.where(past, op[lag_idx], 0.0)                                     # D[t, j] = ||A^(t-1-j) E||_op
     # M = L (I - L D)^(-1) with D = D[:T] strictly lower triangular *Toeplitz* (D[t, j] = op[t-1-j]).
     # Lower-triangular Toeplitz matrices are closed under products and inverses, so
     # (I - L D)^(-1)[t, j] = c[t - j] with c_0 = 1, c_t = L sum_{j<t} op[t-1-j] c_j (forward
@@ -142,13 +158,12 @@ def tube_matrices(A: np.ndarray, E: np.ndarray, rows: np.ndarray, L: float, T: i
     with np.errstate(over="ignore", invalid="ignore"):
         for t in range(1, T):
             c[t] = L * float(op[t - 1::-1] @ c[:t])
-        tri = lag[1:]                                                        # lag[t+1, j] = t - j, t = 0..T-1
-        M = np.where(tri >= 0, L * c[np.clip(tri, 0, T - 1)], 0.0)
-    M = np.clip(np.nan_to_num(M, nan=_HUGE, posinf=_HUGE), 0.0, _HUGE)
+        M = np.where(past[1:], L * c[lag_idx[1:]], 0.0)   # M[t, j] = L c[t - j] (lag[t+1, j] = t - j)
+    M = np.clip(_finite(M), 0.0, _HUGE)
     # W[i, t-1, :] = sum_{j<t} G[i, t-1-j] M[j, :]
-    Gt = np.where(past[1:], G[:, np.where(past[1:], lag[1:], 0)], 0.0)      # Gt[i, t-1, j] = G[i, t-1-j], j < t
+    Gt = np.where(past[1:], G[:, lag_idx[1:]], 0.0)                          # Gt[i, t-1, j] = G[i, t-1-j], j < t
     with np.errstate(over="ignore", invalid="ignore"):
-        W = np.clip(np.nan_to_num(Gt @ M, nan=_HUGE, posinf=_HUGE), 0.0, _HUGE)
+        W = np.clip(_finite(Gt @ M), 0.0, _HUGE)
     return TubeMatrices(W=W, M=M, D=D)
 
 
