@@ -23,7 +23,9 @@ Once, at construction:
 2. Those tensors are rearranged into one CSR matrix ``R`` whose product
    ``R @ p~`` is, in one call, every array the solver takes, already in the
    solver's layout and sign convention (ECOS: ``c, G, h, A, b``;
-   Clarabel: ``triu(P), q, A, b``; OSQP: ``triu(P), q, A, l, u``). The
+   Clarabel: ``triu(P), q, A, b``; OSQP: ``triu(P), q, A, l, u``; DAQP:
+   the same values, scattered into dense ``H`` and ``A`` kept between
+   solves, with CVXPY's constant variable bounds as simple bounds). The
    index arrays of the solver's CSC matrices are computed once.
 3. The map from the solver's primal vector back to each CVXPY ``Variable``
    is found by pushing probe vectors (``x = 1, ..., n`` and its negative)
@@ -78,6 +80,8 @@ Solver time
   setup inside every Clarabel solve time.)
 * OSQP: ``run_time`` (``setup`` on the first call, ``update`` afterwards,
   plus ``solve`` and ``polish``), as CVXPY reports it.
+* DAQP: ``setup_time + solve_time`` of its ``info`` (DAQP sets up its
+  factorisations at every call).
 
 :attr:`FastProblem.info` holds the breakdown (setup, solve, iterations).
 """
