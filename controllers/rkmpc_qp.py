@@ -73,7 +73,10 @@ surrogate states, the first set to the new lifted state), the other primal
 entries from that layer's last solution, and the **duals from zero**;
 ``"previous"`` from the layer's last primal and dual solution as it is;
 ``"none"`` from zero. Other solvers (``solver="CLARABEL"``, ...) work too;
-only OSQP warm-starts.
+only OSQP warm-starts. ``solver="DAQP"`` (a dense dual active-set solver,
+called natively) is the fastest here: 1.1 ms per Duffing step against 2.3
+with OSQP, 0.2 ms of it in the solver (README, solve times); it needs no
+budget, an active-set method settles infeasibility in tens of iterations.
 
 Iteration budget: ``solver_options`` default to ``{"max_iter": 500}`` for
 OSQP (a user's options override it). A layer stopped by the budget
@@ -95,7 +98,8 @@ iterations and seeds 0-19 for the closed loop, both cases; OSQP 1.1.3):
   ones Clarabel certifies on the same steps);
 * ``norm="linf"`` (default): with ``"l1"`` case 2 reached the target in
   11/20 runs (mean 18.6 ms per step) against 20/20 (10.4 ms) with
-  ``"linf"``, as the distance ratios above predict.
+  ``"linf"`` (OSQP, one problem for all layers), and in 3/20 against 20/20
+  with DAQP and one problem per layer, as the distance ratios above predict.
 """
 from __future__ import annotations
 
