@@ -252,7 +252,7 @@ class RobustKoopmanMPC(KoopmanMPC):
         # condensed (S eliminated): vec(S) = free + pred vec(U), both refreshed in numpy (see _surrogate)
         self.free_ = cp.Parameter(N * (T + 1), name="free_response") if condensed else None
         self.pred_ = cp.Parameter((N * (T + 1), n_in * T), name="prediction") if condensed else None
-        # condensed cost (see _condensed_cost): u' H u + f' u + c0
+        # condensed cost ||F u||^2 + f' u + c0 with F' F = H (see _set_hessian, _set_gradient)
         self.hess_half_ = cp.Parameter((n_in * T, n_in * T), name="hessian_factor") if condensed else None
         self.grad_ = cp.Parameter(n_in * T, name="gradient") if condensed else None
         self.cost0_ = cp.Parameter(name="cost_constant") if condensed else None
@@ -278,12 +278,11 @@ class RobustKoopmanMPC(KoopmanMPC):
 
     def _solver_for(self, problem):
         """``qp_solver`` for the layers that are QPs (no cone), ``solver`` for the others."""
-        cache = self.__dict__.setdefault("_solver_cache", {})
-        key = id(problem)
-        if key not in cache:   # is_qp walks the expression tree: once per problem
+        key = id(problem)   # the layers' problems live as long as the cache (both rebuilt by _build)
+        if key not in self._solver_cache:   # is_qp walks the expression tree: once per problem
             qp = self.qp_solver is not None and self.qp_solver != self.solver and problem.is_qp()
-            cache[key] = (self.qp_solver, self.qp_solver_options) if qp else (self.solver, self.solver_options)
-        return cache[key]
+            self._solver_cache[key] = (self.qp_solver, self.qp_solver_options) if qp else (self.solver, self.solver_options)
+        return self._solver_cache[key]
 
     def _surrogate(self, U) -> tuple:
         """Surrogate trajectory (10) as an expression of ``U``, and the constraints it needs.
@@ -399,10 +398,10 @@ class RobustKoopmanMPC(KoopmanMPC):
 
     def _assembled(self) -> tuple[np.ndarray, np.ndarray]:
         """The current lifted ``(A, B)`` from ``(A_data, B_data)``, assembled once per model change."""
-        key = (id(self.A_data_), id(self.B_data_))
-        if getattr(self, "_assembled_key", None) != key:
+        src = getattr(self, "_assembled_src", None)   # the arrays themselves (an id could be reused)
+        if src is None or src[0] is not self.A_data_ or src[1] is not self.B_data_:
             A, B, _ = self.lifting_.assemble(self.A_data_, self.B_data_)
-            self._assembled_AB, self._assembled_key = (A, B), key
+            self._assembled_AB, self._assembled_src = (A, B), (self.A_data_, self.B_data_)
         return self._assembled_AB
 
     def _A_full(self) -> np.ndarray:

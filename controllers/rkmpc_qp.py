@@ -156,9 +156,7 @@ class QPRobustKoopmanMPC(RobustKoopmanMPC):
             raise ValueError(f"norm: expected one of {list(NORMS)}, got {norm!r}")
         if warm_start not in WARM_STARTS:
             raise ValueError(f"warm_start: expected one of {list(WARM_STARTS)}, got {warm_start!r}")
-        if not isinstance(fast, bool):
-            raise ValueError(f"fast: expected true or false, got {fast!r}")
-        self.norm, self.warm_start, self.fast = norm, warm_start, fast
+        self.norm, self.warm_start = norm, warm_start
 
     # ---------------------------------------------------------------- build
     def _build(self, task) -> None:
