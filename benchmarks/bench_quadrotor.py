@@ -108,12 +108,12 @@ def _koopman_specs(exp):
 def bench_controllers(config: str, n_steps: int, seed: int) -> None:
     from rkmpc_bench.config import load_config
     from rkmpc_bench.data import collect
-    from rkmpc_bench.runner import _make_env
+    from rkmpc_bench.runner import make_env
 
     exp = load_config(config)
     exp = replace(exp, episode_steps=max(exp.episode_steps, n_steps))
     sc = exp.scenarios[0]
-    env = _make_env(exp)
+    env = make_env(exp)
     try:
         t0 = time.perf_counter()
         ds = collect(env, exp.data.trajectories, exp.data.steps, seed, policy=exp.data.make_policy(env),

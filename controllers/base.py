@@ -52,6 +52,12 @@ class StepStats:
     backoffs : ndarray (T + 1, n_s) or None
         The back-off of every state constraint at every planned step (the
         ``Gamma_{i,k}`` of (12); zero at ``k = 0`` and for nominal controllers).
+    planned_inputs : ndarray (T, m) or None
+        The actions of the plan, ``u_0..u_{T-1}`` (action units). With
+        ``planned_states`` and ``backoffs`` the runner checks the plan's tube on
+        the true system: it rolls the env's true model forward open loop with
+        these inputs from the true state and compares step ``k`` with the
+        back-offs (tube validity, :mod:`rkmpc_bench.tube_check`).
     extra : dict
         Controller-specific per-step values, not tabulated.
     """
@@ -62,6 +68,7 @@ class StepStats:
     fallback: str = ""
     planned_states: np.ndarray | None = None
     backoffs: np.ndarray | None = None
+    planned_inputs: np.ndarray | None = None
     extra: dict = field(default_factory=dict)
 
     @property

@@ -19,6 +19,7 @@ from gymnasium import spaces
 
 from rkmpc_bench.task import Task, as_finite_vector, box_bounds, box_polytope
 from rkmpc_bench.task import finite_scalar as _finite_scalar
+from rkmpc_bench.true_model import TrueModel
 
 from ._uncertainty import Uncertainty
 
@@ -176,6 +177,63 @@ class PlanarSystemEnv(gym.Env):
     def _rhs(self, x: np.ndarray, u: np.ndarray, params: tuple[float, ...]) -> np.ndarray:
         """Vector field ``dx/dt`` at state ``x`` under the physical input ``u`` (shape (1,))."""
         raise NotImplementedError
+
+    def _rhs_casadi(self, x, u, params):
+        """:meth:`_rhs` on CasADi symbols (``x`` a 2-vector, ``u`` the physical input, scalar)."""
+        raise NotImplementedError
+
+    # ------------------------------------------------------- true model
+    def true_model(self) -> TrueModel:
+        """The env's exact discrete-time model, for privileged use (oracle, certificates, tube checks).
+
+        A snapshot of the current parameters, input scale, input disturbance
+        and drift schedule: control step ``k`` (counted from ``reset``) is
+        ``substeps`` RK4 steps of :meth:`_rhs` with the parameters of
+        :meth:`parameters` at ``k`` and the physical input
+        ``input_scale * clip(action) + disturbance(k)``, as in :meth:`step`,
+        which :meth:`TrueModel.step` reproduces to round-off. Process and
+        measurement noise are random and not modelled (``unmodelled`` names
+        them when they are on). Data-driven controllers never see this.
+
+        Stage parameters ``p_k``: the model parameters (in ``PARAMETERS``
+        order), then the input disturbance (physical units, 0 when off).
+        """
+        scale = float(getattr(self, self.INPUT_SCALE_NAME))
+        nominal = tuple(float(getattr(self, name)) for name in self.PARAMETERS)
+        unc = self.uncertainty
+        drift = unc.drift
+        n_par = len(self.PARAMETERS)
+        drift_index = self.PARAMETERS.index(drift["param"]) if drift is not None else None
+        h = self.dt / self.substeps
+        rhs, rhs_casadi = self._rhs, self._rhs_casadi
+
+        def stage_parameters(k: int) -> np.ndarray:
+            params = list(nominal)
+            if drift_index is not None:
+                params[drift_index] = unc.parameter(drift["param"], k)
+            d = unc.disturbance(k)
+            return np.array(params + [0.0 if d is None else float(d[0])], dtype=np.float64)
+
+        def substep(x, u, p):
+            params = tuple(float(v) for v in p[:n_par])
+            force = scale * u
+            if p[n_par] != 0.0:
+                force = force + p[n_par]
+            return rk4_step(lambda z, f: rhs(z, f, params), x, force, h)
+
+        def substep_casadi(x, u, p):
+            params = tuple(p[i] for i in range(n_par))
+            force = scale * u[0] + p[n_par]
+            return rk4_step(lambda z, f: rhs_casadi(z, f, params), x, force, h)
+
+        unmodelled = tuple(name for name in ("process_noise", "measurement_noise") if getattr(unc, name) is not None)
+        return TrueModel(
+            n=2, m=1, dt=self.dt, substeps=self.substeps, substep=substep, substep_casadi=substep_casadi,
+            stage_parameters=stage_parameters, action_low=self.action_space.low.astype(np.float64),
+            action_high=self.action_space.high.astype(np.float64), unmodelled=unmodelled, exact=True,
+            name=f"{type(self).__name__}: RK4, {self.substeps} substeps of {h:g} s",
+            info={"parameters": dict(zip(self.PARAMETERS, nominal)), "input_scale": scale},
+        )
 
     # ------------------------------------------------------------------ API
 
@@ -708,6 +766,13 @@ class DuffingEnv(PlanarSystemEnv):
         a, b, d = params
         xp, yp = x[0], x[1]
         return np.array([yp, a * xp + b * xp**3 + d * yp + force[0]], dtype=np.float64)
+
+    def _rhs_casadi(self, x, force, params):
+        """:meth:`_rhs` on CasADi symbols (``force`` scalar)."""
+        import casadi as ca
+
+        a, b, d = params
+        return ca.vertcat(x[1], a * x[0] + b * x[0] ** 3 + d * x[1] + force)
 
     def _vector_field(self, x: np.ndarray, force: np.ndarray) -> np.ndarray:
         """Right-hand side of eq. (20) with the constructor's parameters."""

@@ -251,3 +251,10 @@ class VanDerPolEnv(PlanarSystemEnv):
         alpha, beta, mu, gamma = params
         x1, x2 = x[0], x[1]
         return np.array([alpha * x2, -beta * x1 + mu * x2 - gamma * x1 * x1 * x2 + u[0]], dtype=np.float64)
+
+    def _rhs_casadi(self, x, u, params):
+        """:meth:`_rhs` on CasADi symbols (``u`` scalar)."""
+        import casadi as ca
+
+        alpha, beta, mu, gamma = params
+        return ca.vertcat(alpha * x[1], -beta * x[0] + mu * x[1] - gamma * x[0] * x[0] * x[1] + u)

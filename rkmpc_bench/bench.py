@@ -412,10 +412,7 @@ def _env_for(exp, sc, envs):
 
     key = repr(sorted(getattr(sc, "env_kwargs", {}).items()))
     if key not in envs:
-        try:
-            envs[key] = runner._make_env(exp, sc)
-        except TypeError:  # a runner whose _make_env takes the experiment only
-            envs[key] = runner._make_env(exp)
+        envs[key] = runner.make_env(exp, sc)
     return envs[key]
 
 

@@ -34,6 +34,7 @@ from __future__ import annotations
 import copy
 import importlib.resources
 from dataclasses import asdict, dataclass, field
+from typing import Any
 from pathlib import Path
 
 import numpy as np
@@ -175,6 +176,28 @@ class ControllerSpec:
 
 
 @dataclass(frozen=True)
+class CostSpec:
+    """The benchmark's tracking cost ``J``, the same for every controller and for the certificates.
+
+    ``J = sum_{t=0}^{T-1} (x_{t+1} - target)' Q (x_{t+1} - target) + u_t' R u_t`` over
+    the episode, on the true state and the applied (clipped) action
+    (:func:`rkmpc_bench.metrics.tracking_cost`). ``Q`` and ``R`` are a scalar,
+    a diagonal or a full matrix; by default they are the config's
+    ``controller_defaults`` ``Q`` and ``R`` (else 1 and 0.01, the MPCs'
+    own defaults), so the benchmark scores the cost the MPCs minimise.
+    """
+
+    Q: Any = 1.0
+    R: Any = 0.01
+
+    def matrices(self, task) -> tuple[np.ndarray, np.ndarray]:
+        """``(Q, R)`` as ``n x n`` and ``m x m`` arrays for ``task`` (``ValueError`` naming ``cost.Q`` / ``cost.R``)."""
+        from rkmpc_bench.controllers.mpc import weight_matrix
+
+        return weight_matrix(self.Q, task.n, "cost.Q"), weight_matrix(self.R, task.m, "cost.R")
+
+
+@dataclass(frozen=True)
 class Experiment:
     """A whole experiment, resolved (defaults filled in)."""
 
@@ -190,6 +213,8 @@ class Experiment:
     margin_tol: float = 0.05
     plan_steps: tuple[int, ...] = (0, 10)
     output: str | None = None
+    cost: CostSpec = CostSpec()
+    tube_check_every: int = 1
 
     def to_dict(self) -> dict:
         """The resolved config as plain data (what ``config.yaml`` of a results folder holds)."""
@@ -205,7 +230,8 @@ class Experiment:
 
 
 _TOP_KEYS = {"name", "env", "episode_steps", "reach_tol", "violation_tol", "seeds", "data",
-             "controller_defaults", "scenarios", "controllers", "output", "description", "plan_steps", "margin_tol"}
+             "controller_defaults", "scenarios", "controllers", "output", "description", "plan_steps", "margin_tol",
+             "cost", "tube_check_every"}
 
 
 def _parse_seeds(value):
@@ -369,6 +395,10 @@ def parse_experiment(raw: dict, default_name: str = "experiment") -> Experiment:
     output = raw.get("output")
     if output is not None and not isinstance(output, str):
         raise ConfigError(f"output: expected a path string, got {output!r}")
+    cost_raw = raw.get("cost") or {}
+    _check_keys(cost_raw, {"Q", "R"}, "cost")
+    cost = CostSpec(Q=copy.deepcopy(cost_raw.get("Q", defaults.get("Q", 1.0))),
+                    R=copy.deepcopy(cost_raw.get("R", defaults.get("R", 0.01))))
     return Experiment(
         name=name,
         env=env,
@@ -382,6 +412,8 @@ def parse_experiment(raw: dict, default_name: str = "experiment") -> Experiment:
         margin_tol=_pos_float(raw.get("margin_tol", 0.05), "margin_tol", allow_zero=True),
         plan_steps=_parse_plan_steps(raw.get("plan_steps", [0, 10])),
         output=output,
+        cost=cost,
+        tube_check_every=_pos_int(raw.get("tube_check_every", 1), "tube_check_every", minimum=0),
     )
 
 
@@ -457,6 +489,10 @@ def validate_experiment(exp: Experiment) -> None:
             make_controller(exp.data.policy["controller"], exp.data.policy.get("params") or {}).validate(task)
         except (TypeError, ValueError) as exc:
             raise ConfigError(f"data.policy: {exc}") from exc
+    try:
+        exp.cost.matrices(task)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from exc
     for i, c in enumerate(exp.controllers):
         try:
             c.make().validate(task)

@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-__all__ = ["episode_metrics", "summarize", "TIMING_COLUMNS", "wilson_interval"]
+__all__ = ["episode_metrics", "summarize", "TIMING_COLUMNS", "wilson_interval", "tracking_cost"]
 
 #: Columns that legitimately differ between two runs of the same config and seed.
 TIMING_COLUMNS = (
@@ -67,6 +67,22 @@ def episode_metrics(steps: pd.DataFrame, violation_tol: float, reach_tol: float,
         "infeasible_steps": int((~acted["status"].isin(["optimal", "optimal_inaccurate"])).sum()),
         "fallback_steps": int(acted["fallback"].astype(bool).sum()),
     }
+
+
+def tracking_cost(X, U, target, Q, R) -> float:
+    """The benchmark's tracking cost ``J`` of one trajectory (:class:`rkmpc_bench.config.CostSpec`).
+
+    ``J = sum_{t=0}^{T-1} (x_{t+1} - target)' Q (x_{t+1} - target) + u_t' R u_t``
+    with ``X`` the states ``x_0..x_T`` (shape ``(T + 1, n)``) and ``U`` the
+    applied actions ``u_0..u_{T-1}`` (shape ``(T, m)``). The same function
+    scores the closed loop of every controller and the certificates' oracle
+    trajectory, so ``cost_regret = J / J_oracle - 1`` compares like with like.
+    """
+    X = np.asarray(X, dtype=float)
+    U = np.asarray(U, dtype=float).reshape(X.shape[0] - 1, -1)
+    E = X[1:] - np.asarray(target, dtype=float)
+    with np.errstate(over="ignore", invalid="ignore"):
+        return float(np.einsum("ti,ij,tj->", E, Q, E) + np.einsum("ti,ij,tj->", U, R, U))
 
 
 def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:

@@ -36,7 +36,7 @@ from .data import collect
 from .io import write_csv_atomic, write_metadata
 from .metrics import episode_metrics, summarize
 
-__all__ = ["run_episode", "run_job", "run_experiment", "ExperimentResult", "EPISODE_COLUMNS"]
+__all__ = ["run_episode", "run_job", "run_experiment", "make_env", "ExperimentResult", "EPISODE_COLUMNS"]
 
 
 @dataclass
@@ -131,7 +131,8 @@ def _row(t, x, u, task, info, wall, stats) -> dict:
     return row
 
 
-def _make_env(exp: Experiment, sc: Scenario | None = None):
+def make_env(exp: Experiment, sc: Scenario | None = None):
+    """The env of experiment ``exp`` for scenario ``sc`` (its ``env_kwargs`` over the experiment's), as the runner makes it."""
     kwargs = {**exp.env.kwargs, **(sc.env_kwargs if sc is not None else {})}
     return gym.make(exp.env.id, max_episode_steps=max(exp.episode_steps, exp.data.steps) + 1,
                     disable_env_checker=True, **kwargs)
@@ -156,7 +157,7 @@ def run_experiment(exp: Experiment, output_dir: str | Path | None = None, progre
         for sc, seed in jobs:
             key = repr(sorted(sc.env_kwargs.items()))
             if key not in envs:
-                envs[key] = _make_env(exp, sc)
+                envs[key] = make_env(exp, sc)
             steps, episodes, plans = run_job(exp, sc, seed, env=envs[key], on_episode=lambda: bar.update(1))
             step_frames.extend(steps)
             episode_rows.extend(episodes)
@@ -204,7 +205,7 @@ def run_job(exp: Experiment, sc: Scenario, seed: int, env=None, on_episode=None
     to reuse one env instance across jobs.
     """
     own_env = env is None
-    env = _make_env(exp, sc) if own_env else env
+    env = make_env(exp, sc) if own_env else env
     step_frames, episode_rows, plan_frames = [], [], []
     try:
         data_error = ""

@@ -16,7 +16,7 @@ from rkmpc_bench.config import load_config
 from rkmpc_bench.controllers.fast import FastProblem, assign
 from rkmpc_bench.controllers.mpc import solve_problem
 from rkmpc_bench.data import collect
-from rkmpc_bench.runner import _make_env
+from rkmpc_bench.runner import make_env
 
 SOLVED = ("optimal", "optimal_inaccurate")
 
@@ -32,7 +32,7 @@ def _spec(exp, label):
 @pytest.fixture(scope="module")
 def duffing():
     exp = _exp()
-    env = _make_env(exp)
+    env = make_env(exp)
     data = {}
     for sc in exp.scenarios:
         data[sc.name] = (sc, collect(env, exp.data.trajectories, exp.data.steps, 0,

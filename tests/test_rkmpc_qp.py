@@ -11,7 +11,7 @@ from rkmpc_bench.controllers.registry import make_controller
 from rkmpc_bench.controllers.rkmpc import RobustKoopmanMPC
 from rkmpc_bench.controllers.rkmpc_qp import QPRobustKoopmanMPC, norm_factor
 from rkmpc_bench.data import collect
-from rkmpc_bench.runner import _make_env
+from rkmpc_bench.runner import make_env
 
 SOLVED = ("optimal", "optimal_inaccurate")
 QP_PATH = "rkmpc_bench.controllers.rkmpc_qp:QPRobustKoopmanMPC"
@@ -57,7 +57,7 @@ def test_parameters_are_checked():
 @pytest.fixture(scope="module")
 def duffing():
     exp = load_config("duffing_paper")
-    env = _make_env(exp)
+    env = make_env(exp)
     data = {sc.name: (sc, collect(env, exp.data.trajectories, exp.data.steps, 0,
                                   reset_options=sc.reset_options(), action_scale=exp.data.action_scale))
             for sc in exp.scenarios}
