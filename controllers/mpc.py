@@ -350,6 +350,8 @@ class KoopmanMPC(Controller):
         if plan is not None:
             self.plan_, self.plan_age_ = plan, 0
             u = plan[:, 0]
+            if stats.planned_inputs is None:
+                stats.planned_inputs = np.array(plan, dtype=float).T  # (T, m): for the tube check on the true system
         else:
             u, stats.fallback = self._fallback(psi, stats)
         u = np.asarray(u, dtype=float).copy()

@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-__all__ = ["episode_metrics", "summarize", "TIMING_COLUMNS", "wilson_interval", "tracking_cost"]
+__all__ = ["episode_metrics", "summarize", "TIMING_COLUMNS", "wilson_interval", "tracking_cost", "tube_metrics", "apply_certificates"]
 
 #: Columns that legitimately differ between two runs of the same config and seed.
 TIMING_COLUMNS = (
@@ -66,6 +66,32 @@ def episode_metrics(steps: pd.DataFrame, violation_tol: float, reach_tol: float,
         "solver_time_max_s": float(np.nanmax(solv)) if solv.size and np.any(np.isfinite(solv)) else float("nan"),
         "infeasible_steps": int((~acted["status"].isin(["optimal", "optimal_inaccurate"])).sum()),
         "fallback_steps": int(acted["fallback"].astype(bool).sum()),
+        **tube_metrics(steps),
+    }
+
+
+def tube_metrics(steps: pd.DataFrame) -> dict:
+    """Tube validity on the true system of one episode (:mod:`rkmpc_bench.tube_check`).
+
+    ``tube_checked_plans``: plans checked; ``tube_valid_rate``: share of the
+    checked ``(plan, k)`` at which the back-offs held on every row;
+    ``tube_valid_plans``: share of checked plans inside at every ``k``;
+    ``tube_worst_ratio``: the largest true deviation over back-off. NaN when no
+    plan was checked (no true model, or no plan claimed a tube).
+    """
+    nan = float("nan")
+    if "tube_checked" not in steps:
+        return {"tube_checked_plans": 0, "tube_valid_rate": nan, "tube_valid_plans": nan, "tube_worst_ratio": nan}
+    checked = steps[steps["tube_checked"].fillna(False).astype(bool)]
+    if not len(checked):
+        return {"tube_checked_plans": 0, "tube_valid_rate": nan, "tube_valid_plans": nan, "tube_worst_ratio": nan}
+    k_checked = float(checked["tube_k_checked"].sum())
+    ratio = pd.to_numeric(checked["tube_worst_ratio"], errors="coerce")
+    return {
+        "tube_checked_plans": int(len(checked)),
+        "tube_valid_rate": float(checked["tube_k_inside"].sum() / k_checked) if k_checked else nan,
+        "tube_valid_plans": float(checked["tube_valid"].astype(bool).mean()),
+        "tube_worst_ratio": float(ratio.max()) if ratio.notna().any() else nan,
     }
 
 
@@ -83,6 +109,37 @@ def tracking_cost(X, U, target, Q, R) -> float:
     E = X[1:] - np.asarray(target, dtype=float)
     with np.errstate(over="ignore", invalid="ignore"):
         return float(np.einsum("ti,ij,tj->", E, Q, E) + np.einsum("ti,ij,tj->", U, R, U))
+
+
+def apply_certificates(episodes: pd.DataFrame, scenarios: pd.DataFrame) -> pd.DataFrame:
+    """Per-episode yardsticks from the scenario certificates (:mod:`rkmpc_bench.certify`).
+
+    For each episode of a scenario with certificate ``v*`` (``min_violation``)
+    and oracle cost ``J*``:
+
+    * ``excess_violation = max(0, max_violation - max(v*, 0))``: the part of
+      the worst violation that no controller was forced into (the worst
+      violation itself when a safe path exists);
+    * ``cost_regret = J / J* - 1`` with the episode's ``tracking_cost`` ``J``
+      (negative only within the certificate's solver tolerance, or when a
+      controller was allowed a larger violation than ``max(v*, 0)``);
+    * ``unavoidable``: ``v* > 0`` (no input sequence keeps the true system safe).
+
+    Episodes of scenarios without a certificate get NaN.
+    """
+    out = episodes.copy()
+    nan = float("nan")
+    cert = {} if scenarios is None or not len(scenarios) else scenarios.set_index("scenario")
+    vstar = out["scenario"].map(lambda s: cert["min_violation"].get(s, nan) if len(cert) else nan).astype(float)
+    jstar = out["scenario"].map(lambda s: cert["oracle_cost"].get(s, nan) if len(cert) else nan).astype(float)
+    mv = pd.to_numeric(out["max_violation"], errors="coerce")
+    out["excess_violation"] = np.where(vstar.notna(), np.maximum(0.0, mv - np.maximum(vstar, 0.0)), nan)
+    cost = pd.to_numeric(out.get("tracking_cost", pd.Series(nan, index=out.index)), errors="coerce")
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out["cost_regret"] = np.where(jstar > 0, cost / jstar - 1.0, nan)
+    out["scenario_min_violation"] = vstar
+    out["unavoidable"] = np.where(vstar.notna(), vstar > 0, None)
+    return out
 
 
 def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
@@ -110,6 +167,7 @@ def summarize(episodes: pd.DataFrame) -> pd.DataFrame:
         r_lo, r_hi = wilson_interval(reached, n)
         total_steps = ok["steps"].sum()
         row = dict(zip(keys, key))
+        row["privileged"] = bool(grp["privileged"].fillna(False).astype(bool).any()) if "privileged" in grp else False
         row["uncertainty"] = unc
         row.update({
             "runs": int(len(grp)),
@@ -137,6 +195,30 @@ def summarize(episodes: pd.DataFrame) -> pd.DataFrame:
             "wall_time_max_s": float(ok["wall_time_max_s"].max()),
             "solver_time_mean_s": float(ok["solver_time_mean_s"].mean()),
         })
+        if "tracking_cost" in ok:
+            cost = pd.to_numeric(ok["tracking_cost"], errors="coerce")
+            row["tracking_cost_mean"] = float(cost.mean())
+            row["tracking_cost_median"] = float(cost.median())
+        if "tube_checked_plans" in ok:
+            plans = pd.to_numeric(ok["tube_checked_plans"], errors="coerce").fillna(0)
+            row["tube_checked_plans"] = int(plans.sum())
+            for col in ("tube_valid_rate", "tube_valid_plans"):
+                vals = pd.to_numeric(ok[col], errors="coerce")
+                w = plans[vals.notna()]
+                row[col] = float((vals[vals.notna()] * w).sum() / w.sum()) if w.sum() > 0 else float("nan")
+            ratio = pd.to_numeric(ok["tube_worst_ratio"], errors="coerce")
+            row["tube_worst_ratio_max"] = float(ratio.max()) if ratio.notna().any() else float("nan")
+        if "scenario_min_violation" in ok and len(ok):
+            row["scenario_min_violation"] = float(pd.to_numeric(ok["scenario_min_violation"], errors="coerce").iloc[0])
+            una = ok["unavoidable"].iloc[0]
+            row["unavoidable"] = None if una is None or (isinstance(una, float) and np.isnan(una)) else bool(una)
+        for col in ("excess_violation", "cost_regret"):
+            if col in ok:
+                vals = pd.to_numeric(ok[col], errors="coerce")
+                row[f"{col}_max" if col == "excess_violation" else f"{col}_median"] = (
+                    float(vals.max() if col == "excess_violation" else vals.median()) if vals.notna().any()
+                    else float("nan"))
+                row[f"{col}_mean"] = float(vals.mean()) if vals.notna().any() else float("nan")
         if "coverage" in ok:
             cov = pd.to_numeric(ok["coverage"], errors="coerce")
             row["coverage_mean"] = float(cov.mean()) if cov.notna().any() else float("nan")

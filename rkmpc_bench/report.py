@@ -145,6 +145,7 @@ class Results:
     summary: pd.DataFrame
     plans: pd.DataFrame | None      # None: plans.csv missing
     versions: dict | None           # None: versions.json missing
+    scenarios: pd.DataFrame | None = None  # None: scenarios.csv (the certificates) missing
 
 
 def _read_csv(path: Path) -> pd.DataFrame:
@@ -177,8 +178,9 @@ def load_results(results_dir) -> Results:
         except json.JSONDecodeError:
             versions = None
     plans = _read_csv(path / "plans.csv") if (path / "plans.csv").is_file() else None
+    scenarios = _read_csv(path / "scenarios.csv") if (path / "scenarios.csv").is_file() else None
     return Results(path, config, _read_csv(path / "steps.csv"), _read_csv(path / "episodes.csv"),
-                   _read_csv(path / "summary.csv"), plans, versions)
+                   _read_csv(path / "summary.csv"), plans, versions, scenarios)
 
 
 # ----------------------------------------------------------------------------
@@ -672,6 +674,7 @@ class TubeChoice:
     empty_from: dict = field(default_factory=dict)  # state -> first k where lower + back-off > upper - back-off
     negative_from: int | None = None  # first k with a negative back-off (a loosened constraint)
     negative_min: float = 0.0
+    open_loop: bool = False  # realised = the true model's open-loop roll of the plan's inputs (plans.csv true_*)
 
 
 def _backoffs(info: TaskInfo, plan: pd.DataFrame, s: str):
@@ -705,10 +708,20 @@ def choose_tube(res, info, scenario) -> TubeChoice | None:
     run_id, t_plan = str(first["run_id"]), int(first["t"])
     plan = sub[(sub["run_id"].astype(str) == run_id) & (sub["t"] == t_plan)].sort_values("k")
     horizon = int(plan["k"].max())
-    steps = res.steps
-    realised = steps[(steps["run_id"].astype(str) == run_id) & (steps["t"] >= t_plan)
-                     & (steps["t"] <= t_plan + horizon)].sort_values("t")
-    choice = TubeChoice(run_id, str(first["controller"]), t_plan, bool(robust_ctrls), plan, realised)
+    true_cols = [f"true_{s}" for s in info.state_names if f"true_{s}" in plan and plan[f"true_{s}"].notna().all()]
+    if true_cols and len(true_cols) == len(info.state_names):
+        # the honest comparison: the true system under the plan's own inputs, from the same state
+        realised = pd.DataFrame({"t": t_plan + plan["k"].to_numpy(int),
+                                 **{s: plan[f"true_{s}"].to_numpy(float) for s in info.state_names}})
+        open_loop = True
+    else:
+        # older results without the roll: the closed loop, which re-plans after k = 1
+        steps = res.steps
+        realised = steps[(steps["run_id"].astype(str) == run_id) & (steps["t"] >= t_plan)
+                         & (steps["t"] <= t_plan + horizon)].sort_values("t")
+        open_loop = False
+    choice = TubeChoice(run_id, str(first["controller"]), t_plan, bool(robust_ctrls), plan, realised,
+                        open_loop=open_loop)
     if bcols:
         b = plan[bcols].to_numpy(float)
         neg = np.flatnonzero(np.nanmin(b, axis=1) < 0)
@@ -770,7 +783,8 @@ def fig_tube(res, info, scenario, choice: TubeChoice, out: Path, colors) -> Path
                 label=f"planned (surrogate) trajectory, {choice.controller}")
         if len(real):
             ax.plot(info.times(real["t"]), real[s].to_numpy(float), "s-", color="k", ms=3, lw=1.5,
-                    label="realised trajectory")
+                    label=("true system under the plan's inputs (open loop)" if choice.open_loop
+                           else "realised closed-loop trajectory (re-planned every step)"))
         hi, lo = info.upper.get(s), info.lower.get(s)
         tight = "tightened bound (upper - back-off, lower + back-off)"
         if hi is not None and gu is not None:
@@ -895,7 +909,37 @@ SAFETY_COLUMNS = (
     ("infeasible step rate", "infeasible_step_rate", "num"),
     ("fallback step rate", "fallback_step_rate", "num"),
     ("coverage (mean)", "coverage_mean", "num"),
+    ("tube valid plans", "tube_valid_plans", "num"),
+    ("tube valid (plan, k)", "tube_valid_rate", "num"),
+    ("worst deviation / back-off", "tube_worst_ratio_max", "num"),
+    ("tracking cost J (median)", "tracking_cost_median", "num"),
+    ("excess violation (max)", "excess_violation_max", "num"),
+    ("cost regret (median)", "cost_regret_median", "num"),
 )
+
+
+def _truthy(value) -> bool:
+    """A boolean cell of a table read back from CSV (True, "True", 1; NaN and empty are False)."""
+    if isinstance(value, str):
+        return value.strip().lower() in ("true", "1", "yes")
+    try:
+        return bool(value) and not (isinstance(value, float) and np.isnan(value))
+    except (TypeError, ValueError):
+        return False
+
+
+def _certificates_md(scen: pd.DataFrame) -> str:
+    header = ["scenario", "v* (least worst violation)", "safe path exists", "margin", "oracle cost J*",
+              "oracle final error", "status", "solve time s"]
+    rows = []
+    for _, r in scen.iterrows():
+        v = r.get("min_violation", np.nan)
+        safe = "n/a" if pd.isna(v) else ("yes" if float(v) <= 0 else "no: unavoidable")
+        rows.append([_md(r.get("scenario", "")), fmt(v), safe, fmt(-float(v)) if pd.notna(v) else "n/a",
+                     fmt(r.get("oracle_cost", np.nan)), fmt(r.get("oracle_final_error", np.nan)),
+                     _md(f"{r.get('status_violation', '')} / {r.get('status_cost', '')}"),
+                     fmt(r.get("solve_time_s", np.nan))])
+    return _md_table(header, rows)
 
 
 def _safety_md(summary: pd.DataFrame) -> str:
@@ -905,6 +949,10 @@ def _safety_md(summary: pd.DataFrame) -> str:
     rows = []
     for _, r in summary.iterrows():
         cells = [_md(r.get(k, "")) for k in _KEYS]
+        if _truthy(r.get("privileged")):
+            cells[1] += " (privileged: true model, not ranked)"
+        if _truthy(r.get("unavoidable")):
+            cells[2] += " (unavoidable)"
         for _, key, kind in cols:
             if kind == "int":
                 cells.append(_fmt_int(r[key]))
@@ -999,6 +1047,19 @@ def write_report(results_dir) -> Path:
         if p is not None:
             md += [f"![solve times]({rel(p)})", ""]
 
+    # -- what each scenario allows
+    if res.scenarios is not None and len(res.scenarios):
+        md += ["## What each scenario allows (certificates under the true model)", "",
+               _certificates_md(res.scenarios), "",
+               "From scenarios.csv (`rkmpc-bench certify`): the whole-episode optimal control problem under the "
+               "env's true model, solved with IPOPT from several starts. v* is the least worst violation over the "
+               "episode that any input sequence in the input set achieves: v* <= 0 means a safe path exists (with "
+               "margin -v*); v* > 0 means the scenario is *unavoidable*: no controller can stay safe, and a "
+               "controller's violation there is to be read against v* (`excess violation` = max(0, violation - "
+               "max(v*, 0))). J* is the least tracking cost subject to a worst violation of at most max(v*, 0); "
+               "`cost regret` = J / J* - 1. Privileged controllers (true model) are a yardstick, not ranked with "
+               "the data-driven ones.", ""]
+
     # -- safety and tracking
     md += ["## Safety and tracking", ""]
     if res.summary.empty:
@@ -1010,7 +1071,12 @@ def write_report(results_dir) -> Path:
                "for some t >= 1); max violation: largest max(0, max_i (P x_t - q)_i) over runs; min margin: "
                "smallest -max_t max_i (P x_t - q)_i (negative = violated); reached-target rate: fraction of runs "
                "with ||x_T - target|| < reach_tol; infeasible / fallback step rate: fraction of steps whose main "
-               "problem was not solved / whose action came from a fallback.", ""]
+               "problem was not solved / whose action came from a fallback. Tube validity (robust controllers, when "
+               "the env has a true model): every checked plan's inputs are applied open loop to the true model "
+               "from the true state, and each step k = 1..T is compared with the plan's back-offs row by row; "
+               "`tube valid plans` is the share of plans inside at every k, `tube valid (plan, k)` the share of "
+               "(plan, k) pairs inside, `worst deviation / back-off` the largest p_i'(x_k - xhat_k) / Gamma_ik "
+               "(above 1: the tube failed).", ""]
 
     # -- figures per scenario
     md += ["## Figures", ""]
@@ -1052,8 +1118,12 @@ def write_report(results_dir) -> Path:
             continue
         kind = "a robust controller (nonzero back-offs)" if choice.robust else \
             "no controller with nonzero back-offs in this scenario, so the first recorded plan"
+        against = ("the true model rolled forward open loop with the plan's inputs from the same true state "
+                   "(the test of the tube)" if choice.open_loop else
+                   "the realised closed loop of the same run (which re-plans after k = 1, so it tests the tube "
+                   "at k = 1 only; these results predate the open-loop roll)")
         txt = (f"Tube: the plan of `{choice.run_id}` at step {choice.t_plan} ({kind}), horizon "
-               f"{int(choice.plan['k'].max())}, against the realised trajectory of the same run.")
+               f"{int(choice.plan['k'].max())}, against {against}.")
         if choice.negative_from is not None:
             txt += (f" Warning: negative back-offs (loosened constraints) from k = {choice.negative_from} "
                     f"(smallest {fmt(choice.negative_min)}).")
@@ -1061,9 +1131,23 @@ def write_report(results_dir) -> Path:
             txt += " The tightened box is empty (lower + back-off > upper - back-off) for " + ", ".join(
                 f"{s} from k = {k}" for s, k in choice.empty_from.items()) + "."
         if choice.inside is not None and choice.checked:
-            txt += (f" The realised state stayed inside the tube (plan ± back-off, every box row) at "
-                    f"{choice.inside} of {choice.checked} planned steps k >= 1 that were realised.")
+            txt += (f" The {'true' if choice.open_loop else 'realised'} state stayed inside the tube "
+                    f"(plan ± back-off, every box row) at {choice.inside} of {choice.checked} planned steps k >= 1.")
         md += [txt, "", f"![{sc} tube]({rel(p)})", ""]
+
+    # -- sweeps over the data budget
+    grid = (res.config.get("sweep") or {}).get("grid") or {}
+    if any(str(path).startswith("data.") for path in grid):
+        from .report_sweep import write_budget_figures
+
+        figs = write_budget_figures(res.path)
+        md += ["## Safety against data budget", "",
+               "Violating-run and reached-target rates against the number of training transitions N_D, pooled "
+               "over the seeds and the scenarios of each group, with 95% Wilson bands (`data_budget.csv` holds "
+               "the numbers). The dashed black line is the least achievable violating-run rate from the "
+               "certificates (the share of the group's scenarios that no input sequence keeps safe).", ""]
+        for gname, p in figs:
+            md += [f"![data budget {gname}]({rel(p)})", ""]
 
     # -- failures
     if "error" in res.episodes:

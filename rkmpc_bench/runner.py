@@ -34,7 +34,9 @@ import pandas as pd
 from .config import Experiment, Scenario, validate_experiment
 from .data import collect
 from .io import write_csv_atomic, write_metadata
-from .metrics import episode_metrics, summarize
+from .metrics import apply_certificates, episode_metrics, summarize, tracking_cost
+from .true_model import true_model_of
+from .tube_check import check_plan, claims_tube
 
 __all__ = ["run_episode", "run_job", "run_experiment", "make_env", "ExperimentResult", "EPISODE_COLUMNS"]
 
@@ -51,12 +53,24 @@ class ExperimentResult:
 
 
 def run_episode(env, controller, scenario: Scenario, seed: int, n_steps: int,
-                plan_steps=()) -> tuple[list[dict], dict, list[dict]]:
+                plan_steps=(), tube_check_every: int = 1) -> tuple[list[dict], dict, list[dict]]:
     """Close the loop for ``n_steps`` steps; return the step rows, end-of-episode info and plan rows.
 
     At every ``t`` in ``plan_steps`` the controller's planned trajectory and
     back-offs (``StepStats.planned_states`` / ``backoffs``), if it reports them,
-    become rows ``t, k, <state names>, backoff_<i>`` of ``plans.csv``.
+    become rows ``t, k, <state names>, backoff_<i>`` of ``plans.csv``; with a
+    true model and planned inputs they also get ``true_<state name>``, the
+    true model's open-loop roll of the plan's inputs from the true state.
+
+    Tube validity (:mod:`rkmpc_bench.tube_check`): every ``tube_check_every``
+    steps (0: never), when the env has a true model
+    (:func:`rkmpc_bench.true_model.true_model_of`) and the step's plan claims
+    a tube (some positive back-off) and reports its inputs, the plan is
+    rolled out open loop on the true model and checked row by row at every
+    ``k``; the step row gets ``tube_checked``, ``tube_valid`` (the tube held
+    at every ``k``), ``tube_k_checked`` / ``tube_k_inside`` (counts of
+    ``k``) and ``tube_worst_ratio`` (largest true deviation over back-off).
+    This work is outside the timed ``act`` call.
 
     The env is reset with the scenario's initial state and target; the
     controller gets the first observation and the env's declared task.
@@ -65,6 +79,7 @@ def run_episode(env, controller, scenario: Scenario, seed: int, n_steps: int,
     """
     obs, info = env.reset(seed=int(seed), options=scenario.reset_options())
     task = env.get_wrapper_attr("task")
+    model = true_model_of(env) if tube_check_every else None
     controller.reset(np.asarray(obs, dtype=float), task)
     rows: list[dict] = []
     plans: list[dict] = []
@@ -78,9 +93,23 @@ def run_episode(env, controller, scenario: Scenario, seed: int, n_steps: int,
             wall = time.perf_counter() - t0
             stats = controller.last_stats
             u = np.asarray(u, dtype=float).reshape(task.m)
-            rows.append(_row(t, x, u, task, info, wall, stats))
+            row = _row(t, x, u, task, info, wall, stats)
+            x_true = np.asarray(info.get("state", x), dtype=float)
+            check = None
+            if (model is not None and t % tube_check_every == 0 and stats.planned_inputs is not None
+                    and stats.planned_states is not None and claims_tube(stats.backoffs)):
+                check = check_plan(model, task.P, x_true, stats.planned_states, stats.planned_inputs,
+                                   stats.backoffs, t)
+                row.update(tube_checked=True, tube_valid=check.valid, tube_k_checked=int(check.inside.size),
+                           tube_k_inside=int(check.inside.sum()), tube_worst_ratio=check.worst_ratio)
+            rows.append(row)
             if t in plan_steps and stats.planned_states is not None:
-                plans.extend(_plan_rows(t, stats, task))
+                roll = None
+                if check is not None:
+                    roll = check.true_states
+                elif model is not None and stats.planned_inputs is not None:
+                    roll = model.rollout(x_true, stats.planned_inputs, t)
+                plans.extend(_plan_rows(t, stats, task, roll))
             obs, _, terminated, truncated, info = env.step(u.astype(env.action_space.dtype))
             x = np.asarray(obs, dtype=float)
             if terminated:
@@ -95,13 +124,15 @@ def run_episode(env, controller, scenario: Scenario, seed: int, n_steps: int,
     return rows, end, plans
 
 
-def _plan_rows(t, stats, task) -> list[dict]:
+def _plan_rows(t, stats, task, roll=None) -> list[dict]:
     out = []
     for k, xk in enumerate(np.asarray(stats.planned_states)):
         row = {"t": t, "k": k}
         row.update({name: float(v) for name, v in zip(task.state_names, xk)})
         if stats.backoffs is not None:
             row.update({f"backoff_{i}": float(b) for i, b in enumerate(stats.backoffs[k])})
+        if roll is not None and k < len(roll):
+            row.update({f"true_{name}": float(v) for name, v in zip(task.state_names, roll[k])})
         out.append(row)
     return out
 
@@ -139,11 +170,19 @@ def make_env(exp: Experiment, sc: Scenario | None = None):
 
 
 def run_experiment(exp: Experiment, output_dir: str | Path | None = None, progress: bool = True,
-                   write: bool = True) -> ExperimentResult:
+                   write: bool = True, certify: bool = True) -> ExperimentResult:
     """Run every (scenario, seed, controller) of ``exp``; write the tables if ``write``.
 
     Validates the whole experiment first (:func:`validate_experiment`), so a
     bad config fails before any work. Tables are written atomically.
+
+    With ``certify`` (the default), every scenario is first certified under
+    the env's true model (:func:`rkmpc_bench.certify.certify_experiment`,
+    cached): ``scenarios.csv`` holds the least achievable worst violation
+    ``v*`` and the oracle cost, and the episodes and the summary gain
+    ``excess_violation`` and ``cost_regret``
+    (:func:`rkmpc_bench.metrics.apply_certificates`). A certification that
+    fails is recorded in ``scenarios.csv`` (its status), never fatal.
     """
     from tqdm.auto import tqdm
 
@@ -168,6 +207,10 @@ def run_experiment(exp: Experiment, output_dir: str | Path | None = None, progre
             env.close()
     steps_df = pd.concat(step_frames, ignore_index=True) if step_frames else pd.DataFrame()
     episodes_df = _ordered(pd.DataFrame(episode_rows), EPISODE_COLUMNS)
+    scenarios_df = None
+    if certify:
+        scenarios_df = certify_scenarios(exp, progress=progress)
+        episodes_df = apply_certificates(episodes_df, scenarios_df)
     summary_df = summarize(episodes_df)
     plans_df = pd.concat(plan_frames, ignore_index=True) if plan_frames else pd.DataFrame()
     if write:
@@ -177,16 +220,33 @@ def run_experiment(exp: Experiment, output_dir: str | Path | None = None, progre
         write_csv_atomic(episodes_df, out / "episodes.csv")
         write_csv_atomic(summary_df, out / "summary.csv")
         write_csv_atomic(plans_df, out / "plans.csv")
+        if scenarios_df is not None:
+            from .certify import write_scenarios
+
+            write_scenarios(scenarios_df, out)
     return ExperimentResult(steps_df, episodes_df, summary_df, plans_df, out if write else None)
+
+
+def certify_scenarios(exp: Experiment, progress: bool = False) -> pd.DataFrame:
+    """:func:`rkmpc_bench.certify.certify_experiment`, with a failure turned into a recorded row per scenario."""
+    try:
+        from .certify import certify_experiment
+
+        return certify_experiment(exp, progress=progress)
+    except Exception as exc:  # recorded, not fatal: the run's own tables do not depend on it
+        msg = f"{type(exc).__name__}: {exc}"
+        return pd.DataFrame([{"env": exp.env.id, "scenario": sc.name, "min_violation": np.nan,
+                              "oracle_cost": np.nan, "status_violation": msg} for sc in exp.scenarios])
 
 
 #: The documented leading columns of ``episodes.csv`` (more may follow).
 EPISODE_COLUMNS = (
-    "run_id", "env", "controller", "scenario", "seed", "steps", "max_violation", "violating_steps",
+    "run_id", "env", "controller", "privileged", "scenario", "seed", "steps", "max_violation", "violating_steps",
     "violation_rate", "min_margin", "final_error", "rms_error", "reached_target", "wall_time_min_s",
     "wall_time_mean_s", "wall_time_p95_s", "wall_time_max_s", "solver_time_mean_s", "solver_time_max_s",
     "infeasible_steps", "fallback_steps", "L_eps", "A_norm", "terminal_feasible", "n_train", "near_bound_steps",
-    "near_bound_time_s", "uncertainty", "error",
+    "near_bound_time_s", "tracking_cost", "tube_checked_plans", "tube_valid_rate", "tube_valid_plans",
+    "tube_worst_ratio", "uncertainty", "error",
 )
 
 
@@ -235,32 +295,60 @@ def run_job(exp: Experiment, sc: Scenario, seed: int, env=None, on_episode=None
 _RUN_INFO_DEFAULTS = {"L_eps": np.nan, "A_norm": np.nan, "terminal_feasible": None}
 
 
+def _episode_cost(steps: pd.DataFrame, task, env, exp: Experiment) -> float:
+    """The benchmark's tracking cost ``J`` of an episode (:func:`rkmpc_bench.metrics.tracking_cost`).
+
+    On the true states of the rows and the actions the env applied (clipped
+    to its action box); NaN for an episode that ended before its first step.
+    """
+    if len(steps) < 2:
+        return float("nan")
+    X = steps[list(task.state_names)].to_numpy(float)
+    U = steps[list(task.input_names)].to_numpy(float)[:-1]
+    space = env.action_space
+    U = np.clip(U, space.low, space.high)
+    Q, R = exp.cost.matrices(task)
+    return tracking_cost(X, U, task.target, Q, R)
+
+
 def _run_one(env, spec, dataset, data_error, sc, seed, exp):
     """One episode, with every failure turned into a recorded error."""
     error, rows, plans, info, fit_time = data_error, [], [], {}, np.nan
     dt = float(env.get_wrapper_attr("task").dt)
     end = {"terminated": False, "termination_reason": ""}
+    privileged = False
     if not error:
         try:
             controller = spec.make()
+            privileged = bool(getattr(controller, "privileged", False))
+            if privileged:  # an oracle: the only kind of controller that is handed the true model
+                model = true_model_of(env)
+                if model is None:
+                    raise RuntimeError(f"{spec.label} is privileged and needs the env's true model; "
+                                       f"{exp.env.id} declares none (TaskWrapper(..., true_model=...))")
+                controller.set_true_model(model)
             t0 = time.perf_counter()
             controller.fit(dataset)
             fit_time = time.perf_counter() - t0
             info = dict(controller.run_info())
-            rows, end, plans = run_episode(env, controller, sc, seed, exp.episode_steps, exp.plan_steps)
+            rows, end, plans = run_episode(env, controller, sc, seed, exp.episode_steps, exp.plan_steps,
+                                           exp.tube_check_every)
             info = dict(controller.run_info())  # some diagnostics are updated online
         except Exception as exc:  # recorded, the run goes on
             rows = getattr(exc, "rows", rows)
             tb = traceback.extract_tb(exc.__traceback__)[-1]
             error = f"{type(exc).__name__}: {exc} ({Path(tb.filename).name}:{tb.lineno})"
     steps = pd.DataFrame(rows)
+    task = env.get_wrapper_attr("task")
     ep = {**_RUN_INFO_DEFAULTS, "n_train": dataset.n_transitions if dataset is not None else 0}
+    ep["privileged"] = privileged
     if len(steps):
         ep.update(episode_metrics(steps, exp.violation_tol, exp.reach_tol, exp.margin_tol, dt))
+        ep["tracking_cost"] = _episode_cost(steps, task, env, exp)
     ep.update(info)
     ep.update(end)
     ep["fit_time_s"] = fit_time
-    unc = getattr(env.get_wrapper_attr("task"), "uncertainty", None) or {}
+    unc = getattr(task, "uncertainty", None) or {}
     ep["uncertainty"] = ",".join(sorted(unc)) if unc else "none"
     ep["error"] = error
     return steps, ep, pd.DataFrame(plans)

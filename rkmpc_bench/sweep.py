@@ -86,7 +86,7 @@ import yaml
 
 from .config import ConfigError, Experiment, Scenario, parse_experiment, shipped_configs, validate_experiment
 from .io import write_bytes_atomic, write_csv_atomic, write_metadata
-from .metrics import TIMING_COLUMNS, summarize
+from .metrics import TIMING_COLUMNS, apply_certificates, summarize
 from .runner import EPISODE_COLUMNS, run_job
 
 __all__ = [
@@ -153,6 +153,7 @@ class Sweep:
     grid: dict
     points: tuple[SweepPoint, ...]
     base_config: dict = field(default_factory=dict)  # the raw config without `sweep:`
+    groups: dict = field(default_factory=dict)  # report groups: name -> scenario names (figures pool them)
 
     @property
     def param_columns(self) -> list[str]:
@@ -287,8 +288,12 @@ def expand_sweep(raw: dict, default_name: str = "sweep") -> Sweep:
     if not isinstance(spec, dict):
         raise ConfigError(f"sweep: expected a mapping with a `grid`, got {spec!r}")
     for key in spec:
-        if key != "grid":
-            raise ConfigError(f"sweep.{key}: unknown key (value {spec[key]!r}); allowed keys: ['grid']")
+        if key not in ("grid", "groups"):
+            raise ConfigError(f"sweep.{key}: unknown key (value {spec[key]!r}); allowed keys: ['grid', 'groups']")
+    groups = spec.get("groups") or {}
+    if not isinstance(groups, dict) or not all(
+            isinstance(v, list) and v and all(isinstance(n, str) for n in v) for v in groups.values()):
+        raise ConfigError(f"sweep.groups: expected a mapping of group name -> list of scenario names, got {groups!r}")
     grid = spec.get("grid") or {}
     if not isinstance(grid, dict):
         raise ConfigError(f"sweep.grid: expected a mapping of path -> list of values, got {grid!r}")
@@ -317,7 +322,13 @@ def expand_sweep(raw: dict, default_name: str = "sweep") -> Sweep:
     for path in grid:
         _check_reaches_a_controller(path, points[0].experiment)
     base = points[0].experiment
-    return Sweep(name=base.name, base=base, grid=dict(grid), points=tuple(points), base_config=base_raw)
+    known = [sc.name for sc in base.scenarios]
+    for gname, names in groups.items():
+        unknown = [n for n in names if n not in known]
+        if unknown:
+            raise ConfigError(f"sweep.groups.{gname}: unknown scenarios {unknown}; the config's scenarios are {known}")
+    return Sweep(name=base.name, base=base, grid=dict(grid), points=tuple(points), base_config=base_raw,
+                 groups={str(k): list(v) for k, v in groups.items()})
 
 
 def _check_reaches_a_controller(path: str, exp: Experiment) -> None:
@@ -870,8 +881,36 @@ def _with_lead(frame: pd.DataFrame, lead: dict) -> pd.DataFrame:
     return frame
 
 
-def _merge(sweep: Sweep, jobs: list[Job], shard_dir: Path, out: Path) -> tuple[pd.DataFrame, pd.DataFrame, int]:
+def _certified(sweep: Sweep, episodes: pd.DataFrame, out: Path) -> pd.DataFrame:
+    """Certify every point's scenarios (cached) and add the yardstick columns to its episodes.
+
+    Writes ``scenarios.csv`` (one row per point x scenario, led by ``point_id``)
+    and returns the episodes with ``excess_violation`` and ``cost_regret``
+    (:func:`rkmpc_bench.metrics.apply_certificates`). A grid over data or
+    controllers leaves the certificates unchanged; the cache computes each once.
+    """
+    from .certify import write_scenarios
+    from .runner import certify_scenarios
+
+    frames, parts = [], []
+    for p in sweep.points:
+        mask = episodes["point_id"] == p.point_id
+        if not mask.any():
+            continue
+        scen = certify_scenarios(p.experiment)
+        parts.append(apply_certificates(episodes[mask], scen))
+        frames.append(pd.concat([pd.DataFrame({"point_id": [p.point_id] * len(scen)}), scen.reset_index(drop=True)],
+                                axis=1))
+    write_scenarios(pd.concat(frames, ignore_index=True), out)
+    return pd.concat(parts, ignore_index=True) if parts else episodes
+
+
+def _merge(sweep: Sweep, jobs: list[Job], shard_dir: Path, out: Path, certify: bool = True
+           ) -> tuple[pd.DataFrame, pd.DataFrame, int]:
     """Merge the shards of ``jobs`` into the four tables of ``out``; return (episodes, summary, stale).
+
+    With ``certify``, the scenarios are certified under the true model first
+    (:func:`_certified`: ``scenarios.csv``, ``excess_violation``, ``cost_regret``).
 
     ``stale`` counts the shards computed by other code than the current one.
 
@@ -915,6 +954,8 @@ def _merge(sweep: Sweep, jobs: list[Job], shard_dir: Path, out: Path) -> tuple[p
     if len(episodes):
         leading = lead_cols + list(EPISODE_COLUMNS)
         episodes = episodes.reindex(columns=leading + [c for c in episodes.columns if c not in leading])
+    if certify and len(episodes):
+        episodes = _certified(sweep, episodes, out)
     summary = summarize_sweep(episodes, params)
     stream = _CsvStream(out / "episodes.csv", list(episodes.columns))
     try:
@@ -954,7 +995,7 @@ class SweepResult:
 def _metadata(sweep: Sweep, n_jobs: int) -> dict:
     return {
         "name": sweep.name,
-        "sweep": {"grid": sweep.grid},
+        "sweep": {"grid": sweep.grid, "groups": sweep.groups},
         "n_points": len(sweep.points),
         "n_jobs": n_jobs,
         "base_config": sweep.base_config,
@@ -964,7 +1005,7 @@ def _metadata(sweep: Sweep, n_jobs: int) -> dict:
 
 def run_sweep(source, output_dir: str | Path | None = None, workers: int | None = None,
               scheduler: str | None = None, force: bool = False, progress: bool = True,
-              executor: JobExecutor | None = None) -> SweepResult:
+              executor: JobExecutor | None = None, certify: bool = True) -> SweepResult:
     """Run every job of a sweep that has no shard yet (all of them if ``force``), then merge the tables.
 
     ``source`` is a :class:`Sweep`, a YAML path, a shipped config name or a raw
@@ -1015,7 +1056,7 @@ def run_sweep(source, output_dir: str | Path | None = None, workers: int | None 
                 bar.update(1)
 
     t_merge = time.perf_counter()
-    episodes, summary, stale = _merge(sweep, jobs, shard_dir, out)
+    episodes, summary, stale = _merge(sweep, jobs, shard_dir, out, certify=certify)
     t_end = time.perf_counter()
     if stale:
         warnings.warn(f"{stale} of the merged shards in {shard_dir} were computed by other code than the current "
@@ -1071,7 +1112,7 @@ def cmd_sweep(args) -> int:
         return 2
     try:
         result = run_sweep(args.config, output_dir=args.output, workers=args.workers, scheduler=args.scheduler,
-                           force=args.force, progress=not args.no_progress)
+                           force=args.force, progress=not args.no_progress, certify=not args.no_certify)
     except ConfigError as exc:
         print(f"rkmpc-bench: config error: {exc}", file=sys.stderr)
         return 2
@@ -1097,5 +1138,7 @@ def add_cli(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", help="recompute every job, ignoring existing shards")
     p.add_argument("--output", "-o", help="results folder (default: results/<config name>)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--no-certify", action="store_true",
+                   help="skip the scenario certificates under the true model (scenarios.csv, excess_violation, cost_regret)")
     p.set_defaults(func=cmd_sweep)
     return p

@@ -87,6 +87,7 @@ import numpy as np
 from gymnasium import spaces
 
 from .task import Task, as_finite_vector, box_polytope
+from .true_model import TrueModel
 
 __all__ = [
     "TaskWrapper",
@@ -142,6 +143,13 @@ class TaskWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         Publish the task as ``env.unwrapped.task`` for readers that look
         there: ``"auto"`` when the inner env declares no task of its own,
         ``True`` as well but raise if it does, ``False`` never.
+    true_model : TrueModel or callable ``inner_env -> TrueModel``, optional
+        The env's true discrete-time model in the wrapper's state coordinates
+        (:class:`rkmpc_bench.true_model.TrueModel`), for the privileged parts
+        of the suite only: the ``oracle-nmpc`` controller, the scenario
+        certificates and the tube check on the true system. Data-driven
+        controllers never see it. Without one, those yardsticks are skipped
+        for this env (and the tables say so).
 
     Raises
     ------
@@ -166,11 +174,12 @@ class TaskWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         obs_to_state: Callable[[np.ndarray], np.ndarray] | None = None,
         set_state: Callable[[gym.Env, np.ndarray], Any] | None = None,
         expose_task: str | bool = "auto",
+        true_model=None,
     ):
         gym.utils.RecordConstructorArgs.__init__(
             self, target=target, state_lower=state_lower, state_upper=state_upper, P=P, q=q, H=H, g=g, dt=dt,
             state_names=state_names, input_names=input_names, obs_to_state=obs_to_state, set_state=set_state,
-            expose_task=expose_task,
+            expose_task=expose_task, true_model=true_model,
         )
         gym.Wrapper.__init__(self, env)
         act = env.action_space
@@ -183,6 +192,9 @@ class TaskWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         for name, fn in (("obs_to_state", obs_to_state), ("set_state", set_state)):
             if fn is not None and not callable(fn):
                 raise ValueError(f"{name}: expected a callable, got {fn!r}")
+        if true_model is not None and not (isinstance(true_model, TrueModel) or callable(true_model)):
+            raise ValueError(f"true_model: expected a TrueModel or a callable env -> TrueModel, got {true_model!r}")
+        self._true_model = true_model
         if not (expose_task is True or expose_task is False or (isinstance(expose_task, str) and expose_task == "auto")):
             raise ValueError(f"expose_task: expected 'auto', True or False, got {expose_task!r}")
 
@@ -291,6 +303,27 @@ class TaskWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def task(self) -> Task:
         """The declared control problem, with the current episode's target."""
         return self._task
+
+    def true_model(self) -> TrueModel | None:
+        """The user-given true model (privileged; see the ``true_model`` argument), or ``None``.
+
+        Raises
+        ------
+        ValueError
+            If a callable ``true_model`` returns something other than a
+            :class:`~rkmpc_bench.true_model.TrueModel`, or one whose dimensions
+            differ from the task's.
+        """
+        model = self._true_model
+        if model is None:
+            return None
+        if not isinstance(model, TrueModel):
+            model = model(self.env)
+            if not isinstance(model, TrueModel):
+                raise ValueError(f"true_model: the callable returned {model!r}, not a TrueModel")
+        if (model.n, model.m) != (self._task.n, self._task.m):
+            raise ValueError(f"true_model: model has n={model.n}, m={model.m}; the task has n={self._task.n}, m={self._task.m}")
+        return model
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         """Reset the inner env, then apply ``initial_state`` / ``target`` (see the module docstring).
