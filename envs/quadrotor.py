@@ -20,6 +20,7 @@ from gymnasium import spaces
 
 from rkmpc_bench.task import Task, as_finite_vector, box_bounds, box_polytope
 from rkmpc_bench.task import finite_scalar as _finite_scalar
+from rkmpc_bench.true_model import TrueModel
 
 try:
     import pybullet as _pb
@@ -136,6 +137,33 @@ _STATE_NAMES = ("x", "y", "z", "roll", "pitch", "yaw", "vx", "vy", "vz", "wx", "
 _INPUT_NAMES = ("m1", "m2", "m3", "m4")
 _OPTION_KEYS = ("initial_state", "initial_position", "target", "target_position")
 _TWO_PI = 2.0 * math.pi
+
+# ------------------------------------------------- true model (privileged)
+#
+# Everything the rigid-body model needs comes from the constants above; nothing
+# here is a second set of vehicle parameters.
+
+#: Names of the true model's stage parameters, in order (units: kg, m/s^2,
+#: kg m^2 x 3, m, N/rpm^2, N m/rpm^2), and their values: the env's constants.
+_MODEL_PARAMETER_NAMES = ("mass", "gravity", "ixx", "iyy", "izz", "arm", "kf", "km")
+_MODEL_PARAMETERS = (MASS, GRAVITY, *INERTIA, ARM, KF, KM)
+
+# Rotor centres over the arm length (body x, y), from ROTOR_POSITIONS: the
+# model scales them by its ``arm`` parameter.
+_ROTOR_DIRECTIONS = tuple((px / ARM, py / ARM) for px, py, _ in ROTOR_POSITIONS)
+
+# Bullet caps the rotation of a body in one step at this angle (rad):
+# ANGULAR_MOTION_THRESHOLD = 0.5 * SIMD_HALF_PI in btMultiBody.
+_BULLET_MAX_STEP_ROTATION = 0.25 * math.pi
+
+# Taylor coefficients, in s = theta^2, of sin(theta)/theta = sum (-s)^n / (2n+1)!
+# and (1 - cos(theta))/theta^2 = sum (-s)^n / (2n+2)!, n = 0..9: the
+# exponential map of a rotation vector without a square root (smooth at zero
+# rotation, so CasADi derivatives stay finite at hover). Truncation error below
+# 1e-19 for theta <= pi/4 (the most Bullet turns a body in one step) and below
+# 1e-12 for theta <= 2.5 rad.
+_SINC_COEFFS = tuple((-1.0) ** n / math.factorial(2 * n + 1) for n in range(10))
+_COSC_COEFFS = tuple((-1.0) ** n / math.factorial(2 * n + 2) for n in range(10))
 
 
 class QuadrotorEnv(gym.Env):
@@ -349,6 +377,7 @@ class QuadrotorEnv(gym.Env):
     | `applied_action`       | `ndarray` (float64) | step        | the (clipped) action actually applied            |
     | `rpm`                  | `ndarray` (float64) | step        | the four rotor speeds applied, in rpm            |
     | `termination_reason`   | `str`               | step        | only when `terminated` is `True`                 |
+    | `state`                | `ndarray` (float64) | reset, step | the simulator's state (the observation is its float32 rounding) |
 
     These are computed from the simulator's float64 state (the observation is
     its float32 rounding). For a non-finite state `constraint_violation` and
@@ -363,6 +392,19 @@ class QuadrotorEnv(gym.Env):
     ground (at z = 0) and a green target marker are drawn as visual-only
     bodies, created only in this render mode; they do not take part in the
     dynamics.
+
+    ## True model
+
+    `true_model()` hands out the privileged rigid-body model of this env
+    (:class:`rkmpc_bench.true_model.TrueModel`, for the oracle, the scenario
+    certificates and the runner's tube check; no data-driven controller sees
+    it): Newton-Euler with this module's constants, one substep per pybullet
+    step, integrated with Bullet's own semi-implicit Euler step, in the
+    observation's coordinates (numpy and CasADi). It reproduces pybullet to
+    round-off (about 1e-13 over 15 control steps, tumbling included; see
+    `benchmarks/bench_quadrotor_model.py`) except where its `unmodelled`
+    says: at gimbal lock and above Bullet's per-step rotation cap (188 rad/s
+    at 240 Hz).
 
     ## Version History
 
@@ -464,6 +506,112 @@ class QuadrotorEnv(gym.Env):
     def task(self) -> Task:
         """The control problem declared to controllers, with the current episode's target."""
         return self._task
+
+    def true_model(self) -> TrueModel:
+        """The rigid-body model of this env, for privileged use (oracle, certificates, tube checks).
+
+        A snapshot of the env's constants and constructor arguments
+        (``physics_hz``, ``control_hz``, ``authority``). It models what
+        :meth:`step` asks pybullet to do, in the observation's coordinates:
+
+        * **State** ``x = (x, y, z, roll, pitch, yaw, vx, vy, vz, wx, wy, wz)``
+          (m, rad, m/s, rad/s): world-frame position, pybullet's Euler angles
+          (body-to-world rotation ``R = Rz(yaw) Ry(pitch) Rx(roll)``),
+          world-frame linear velocity and **world-frame** angular velocity,
+          i.e. the float64 state whose float32 rounding is the observation.
+        * **Action to forces** (as :meth:`step`): ``rpm_i = clip(HOVER_RPM *
+          (1 + authority * u_i), 0, MAX_RPM)`` for the clipped action ``u``;
+          thrust ``kf rpm_i**2`` along body z at the rotor centre ``arm *
+          ROTOR_POSITIONS_i / ARM``; reaction torque ``km sum_i s_i rpm_i**2``
+          about body z (``YAW_SIGNS``); gravity ``-g`` along world z. No drag,
+          no damping (the env switches pybullet's off).
+        * **Newton-Euler**: ``m dv/dt = R (0, 0, T) - m g e_z``;
+          ``I dw_b/dt = tau_b - w_b x I w_b`` with the body rates ``w_b = R^T
+          w`` and the gyroscopic term, and ``dw/dt = R dw_b/dt`` (world frame).
+        * **Integrator**: one :attr:`TrueModel.substep` is one pybullet step of
+          ``h = 1 / physics_hz`` s, the semi-implicit (symplectic) Euler step
+          of Bullet's ``btMultiBody`` (the accelerations at the start of the
+          step, velocities first, then the pose with the *new* velocities):
+          ``v+ = v + h a``, ``w+ = w + h dw/dt``, ``p+ = p + h v+`` and
+          ``R+ = exp(h [w+]_x) R`` (exact exponential map, Rodrigues'
+          formula), read back into Euler angles as pybullet's
+          ``getEulerFromQuaternion`` does away from gimbal lock (``roll =
+          atan2(R32, R33)``, ``pitch = asin(-R31)``, ``yaw = atan2(R21,
+          R11)``). ``substeps = physics_hz / control_hz`` substeps make a
+          control step.
+
+        Measured (``benchmarks/bench_quadrotor_model.py``) it reproduces
+        pybullet to floating-point round-off, tumbling included, but it is
+        not exact: :attr:`TrueModel.unmodelled` names where it departs. The
+        angles wrap at ``+-pi`` (``atan2``), as the observation's do.
+
+        Stage parameters ``p_k`` (constant: the env has no drift and no
+        disturbance): ``(mass, gravity, ixx, iyy, izz, arm, kf, km)`` in kg,
+        m/s^2, kg m^2 (three), m, N/rpm^2 and N m/rpm^2, the module constants
+        ``MASS``, ``GRAVITY``, ``INERTIA``, ``ARM``, ``KF``, ``KM``. The
+        action-to-rpm map (``HOVER_RPM``, ``authority``, ``MAX_RPM``) is
+        fixed, as in the env, so a changed mass or ``kf`` in ``p`` moves the
+        hover command away from 0 (a model mismatch, as on a real vehicle).
+
+        Returns
+        -------
+        TrueModel
+            ``n = 12``, ``m = 4``, ``exact = False``; ``info`` holds the
+            parameters by name, ``authority``, ``hover_rpm``, ``max_rpm``,
+            ``physics_hz`` and ``integrator``.
+        """
+        h = 1.0 / self.physics_hz
+        maps = (self._hover_rpm, self._rpm_gain, MAX_RPM)
+        params = np.array(_MODEL_PARAMETERS, dtype=np.float64)
+        nan_state = np.full(12, np.nan)
+
+        def stage_parameters(k: int) -> np.ndarray:
+            return params.copy()
+
+        def substep(x, u, p):
+            xs = np.asarray(x, dtype=np.float64).tolist()
+            if not all(map(math.isfinite, xs)):  # math's trigonometry raises on inf; give NaN instead
+                return nan_state.copy()
+            out = _rigid_body_substep(
+                xs, np.asarray(u, dtype=np.float64).tolist(), np.asarray(p, dtype=np.float64).tolist(),
+                h, maps, _SCALAR_OPS,
+            )
+            return np.array(out, dtype=np.float64)
+
+        def substep_casadi(x, u, p):
+            import casadi as ca
+
+            ops = _casadi_ops()
+            out = _rigid_body_substep(
+                [x[i] for i in range(12)], [u[i] for i in range(4)], [p[i] for i in range(8)], h, maps, ops
+            )
+            return ca.vertcat(*out)
+
+        max_rate = _BULLET_MAX_STEP_ROTATION * self.physics_hz
+        unmodelled = (
+            "pybullet contact/solver details (none arise here: nothing in the world collides with the drone)",
+            "pybullet's Euler read-out at gimbal lock: within 4.5 mrad of pitch = +-pi/2 it sets roll to 0 and "
+            "pitch to +-pi/2 while its own quaternion keeps the exact attitude",
+            f"Bullet's cap of one step's rotation at pi/4 rad (|w| > {max_rate:.0f} rad/s at {self.physics_hz} Hz)",
+            f"the base velocity clamp at {_MAX_BASE_VELOCITY:g} m/s and rad/s",
+            "floating-point round-off (Bullet integrates a quaternion in its own operation order)",
+        )
+        info = {
+            "parameters": dict(zip(_MODEL_PARAMETER_NAMES, _MODEL_PARAMETERS)),
+            "parameter_names": _MODEL_PARAMETER_NAMES,
+            "authority": self.authority,
+            "hover_rpm": self._hover_rpm,
+            "max_rpm": MAX_RPM,
+            "physics_hz": self.physics_hz,
+            "integrator": "semi-implicit Euler (Bullet btMultiBody), exponential map for the attitude",
+        }
+        return TrueModel(
+            n=12, m=4, dt=self.dt, substeps=self.substeps, substep=substep, substep_casadi=substep_casadi,
+            stage_parameters=stage_parameters, action_low=self.action_space.low.astype(np.float64),
+            action_high=self.action_space.high.astype(np.float64), unmodelled=unmodelled, exact=False,
+            name=f"{type(self).__name__}: rigid body, semi-implicit Euler, {self.substeps} substeps of {h:.6g} s",
+            info=info,
+        )
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -753,6 +901,7 @@ class QuadrotorEnv(gym.Env):
             "constraint_violation": violation,
             "cost": 1.0 if violation > 0 else 0.0,
             "tracking_error": tracking,
+            "state": np.array(x, dtype=np.float64, copy=True),
         }
 
     def _initial_state_option(self, value, field: str, size: int) -> np.ndarray:
@@ -814,3 +963,122 @@ def _positive_int(value, name: str) -> int:
     return out
 
 
+# ------------------------------------------------- true model (privileged)
+
+
+class _Ops:
+    """The elementary functions :func:`_rigid_body_substep` uses, for one number type."""
+
+    __slots__ = ("sin", "cos", "atan2", "asin", "fmin", "fmax")
+
+    def __init__(self, sin, cos, atan2, asin, fmin, fmax):
+        self.sin, self.cos, self.atan2, self.asin, self.fmin, self.fmax = sin, cos, atan2, asin, fmin, fmax
+
+
+_SCALAR_OPS = _Ops(math.sin, math.cos, math.atan2, math.asin, min, max)
+
+
+def _casadi_ops() -> _Ops:
+    import casadi as ca
+
+    return _Ops(ca.sin, ca.cos, ca.atan2, ca.asin, ca.fmin, ca.fmax)
+
+
+def _horner(coeffs: tuple[float, ...], s):
+    """``sum_n coeffs[n] s**n`` by Horner's rule."""
+    acc = coeffs[-1]
+    for c in coeffs[-2::-1]:
+        acc = acc * s + c
+    return acc
+
+
+def _rigid_body_substep(x, u, p, h: float, maps: tuple[float, float, float], ops: _Ops) -> list:
+    """One semi-implicit Euler step of the quadrotor's rigid-body dynamics (see ``QuadrotorEnv.true_model``).
+
+    The same operations serve floats (``ops = _SCALAR_OPS``) and CasADi
+    scalars (``_casadi_ops()``), so the numpy and CasADi substeps agree to
+    round-off by construction.
+
+    Parameters
+    ----------
+    x : sequence of 12 scalars
+        State (m, rad, m/s, rad/s; world-frame velocities and angular velocity).
+    u : sequence of 4 scalars
+        Clipped normalised motor commands.
+    p : sequence of 8 scalars
+        ``(mass, gravity, ixx, iyy, izz, arm, kf, km)`` in kg, m/s^2, kg m^2, m, N/rpm^2, N m/rpm^2.
+    h : float
+        Step length in s.
+    maps : (float, float, float)
+        ``(hover_rpm, rpm_gain, max_rpm)``: ``rpm_i = clip(hover_rpm + rpm_gain u_i, 0, max_rpm)``.
+    ops : _Ops
+        The elementary functions for the number type of ``x``, ``u`` and ``p``.
+
+    Returns
+    -------
+    list of 12 scalars
+        The state after ``h`` seconds.
+    """
+    mass, gravity, ixx, iyy, izz, arm, kf, km = p
+    hover_rpm, rpm_gain, max_rpm = maps
+
+    # Rotor speeds (the env's map and clip), thrusts and body torques.
+    thrust = tau_x = tau_y = tau_z = 0.0
+    for i in range(4):
+        rpm = ops.fmin(ops.fmax(hover_rpm + rpm_gain * u[i], 0.0), max_rpm)
+        w2 = rpm * rpm
+        f = kf * w2
+        dx, dy = _ROTOR_DIRECTIONS[i]
+        thrust = thrust + f
+        tau_x = tau_x + (arm * dy) * f  # (r x f e_z)_x = r_y f
+        tau_y = tau_y - (arm * dx) * f  # (r x f e_z)_y = -r_x f
+        tau_z = tau_z + (YAW_SIGNS[i] * km) * w2
+
+    # Body-to-world rotation R = Rz(yaw) Ry(pitch) Rx(roll).
+    cr, sr = ops.cos(x[3]), ops.sin(x[3])
+    cp, sp = ops.cos(x[4]), ops.sin(x[4])
+    cy, sy = ops.cos(x[5]), ops.sin(x[5])
+    r00, r01, r02 = cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr
+    r10, r11, r12 = sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr
+    r20, r21, r22 = -sp, cp * sr, cp * cr
+
+    # Newton: world-frame acceleration.
+    t_m = thrust / mass
+    ax, ay, az = r02 * t_m, r12 * t_m, r22 * t_m - gravity
+
+    # Euler, in the body frame, with the gyroscopic term; back to the world frame.
+    wx, wy, wz = x[9], x[10], x[11]
+    bx = r00 * wx + r10 * wy + r20 * wz
+    by = r01 * wx + r11 * wy + r21 * wz
+    bz = r02 * wx + r12 * wy + r22 * wz
+    dbx = (tau_x - (izz - iyy) * by * bz) / ixx
+    dby = (tau_y - (ixx - izz) * bz * bx) / iyy
+    dbz = (tau_z - (iyy - ixx) * bx * by) / izz
+
+    # Semi-implicit Euler: velocities first ...
+    vx, vy, vz = x[6] + h * ax, x[7] + h * ay, x[8] + h * az
+    wx = wx + h * (r00 * dbx + r01 * dby + r02 * dbz)
+    wy = wy + h * (r10 * dbx + r11 * dby + r12 * dbz)
+    wz = wz + h * (r20 * dbx + r21 * dby + r22 * dbz)
+
+    # ... then the pose with the new velocities: R+ = exp(h [w+]_x) R (Rodrigues' formula,
+    # E = (1 - b s) I + a [phi]_x + b phi phi^T with a = sin(t)/t, b = (1 - cos(t))/t^2, s = t^2).
+    px, py, pz = h * wx, h * wy, h * wz
+    s = px * px + py * py + pz * pz
+    a = _horner(_SINC_COEFFS, s)
+    b = _horner(_COSC_COEFFS, s)
+    c = 1.0 - b * s
+    e00, e01, e02 = c + b * px * px, b * px * py - a * pz, b * px * pz + a * py
+    e10, e11, e12 = b * py * px + a * pz, c + b * py * py, b * py * pz - a * px
+    e20, e21, e22 = b * pz * px - a * py, b * pz * py + a * px, c + b * pz * pz
+    n00 = e00 * r00 + e01 * r10 + e02 * r20
+    n10 = e10 * r00 + e11 * r10 + e12 * r20
+    n20 = e20 * r00 + e21 * r10 + e22 * r20
+    n21 = e20 * r01 + e21 * r11 + e22 * r21
+    n22 = e20 * r02 + e21 * r12 + e22 * r22
+
+    return [
+        x[0] + h * vx, x[1] + h * vy, x[2] + h * vz,
+        ops.atan2(n21, n22), ops.asin(ops.fmin(ops.fmax(-n20, -1.0), 1.0)), ops.atan2(n10, n00),
+        vx, vy, vz, wx, wy, wz,
+    ]

@@ -353,8 +353,10 @@ def test_random_initial_position_is_seeded_and_inside(env):
 
 def test_info_reward_and_cost(env):
     _, info = env.reset(options={"target_position": [0, 0, 60]})
-    assert set(info) == {"constraint_values", "constraint_violation", "cost", "tracking_error"}
+    assert set(info) == {"constraint_values", "constraint_violation", "cost", "tracking_error", "state"}
+    assert info["state"].dtype == np.float64
     obs, reward, terminated, truncated, info = env.step(np.zeros(4))
+    np.testing.assert_array_equal(info["state"].astype(np.float32), obs)   # the observation is its rounding
     assert reward == pytest.approx(0.0, abs=1e-9) and not terminated and not truncated
     assert {"action_clipped", "applied_action", "rpm"} <= set(info)
     np.testing.assert_allclose(info["constraint_values"], env.task.P @ obs - env.task.q, atol=1e-4)
