@@ -22,6 +22,7 @@ CONTROLLERS: dict[str, str] = {
     "rkmpc-qp": "rkmpc_bench.controllers.rkmpc_qp:QPRobustKoopmanMPC",
     "zero": "rkmpc_bench.controllers.simple:ZeroInput",
     "pid-hover": "rkmpc_bench.controllers.pid_hover:PIDHover",
+    "oracle-nmpc": "rkmpc_bench.controllers.oracle_nmpc:OracleNMPC",
 }
 
 
