@@ -88,15 +88,22 @@ from rkmpc_bench.koopman import (RIDGE_GRID, LipschitzPool, amplifies, free_resp
 
 from .base import StepStats
 from .mpc import KoopmanMPC, assign, matrix_sqrt
+from .conformal import AdaptiveConformal, calibration_scores, conformal_quantile, response_shape
 from .tube import one_step_covered, opposite_row_pairs, tube_matrices
 
-__all__ = ["RobustKoopmanMPC", "FALLBACK_LAYERS", "FORMULATIONS", "LayerProblem"]
+__all__ = ["RobustKoopmanMPC", "FALLBACK_LAYERS", "FORMULATIONS", "TUBES", "LayerProblem"]
 
 #: The slack layers tried in order when the robust problem is infeasible.
 FALLBACK_LAYERS = ("", "soft-tube", "nominal", "soft")
 
 #: How the surrogate trajectory enters the problems (see ``RobustKoopmanMPC._surrogate``).
 FORMULATIONS = ("condensed", "sparse")
+
+#: How ``L_eps`` of the Lipschitz tube is obtained (module docstring, item 3).
+LIPSCHITZ = ("lower", "scaled", "validated")
+
+#: Where the back-offs come from: the Lipschitz response tube (:mod:`.tube`) or calibrated residuals (:mod:`.conformal`).
+TUBES = ("lipschitz", "conformal")
 
 
 @dataclass
@@ -170,11 +177,12 @@ class RobustKoopmanMPC(KoopmanMPC):
                  online_ridge: str = "adaptive", tube_penalty: float | None = None, online_lipschitz: bool = True,
                  fallback_layers=("nominal", "soft"), relative=(), fast: bool = True,
                  formulation: str = "condensed", qp_solver: str | None = "DAQP",
-                 qp_solver_options: dict | None = None):
+                 qp_solver_options: dict | None = None, tube: str = "lipschitz", alpha: float = 0.05,
+                 aci_gamma: float = 0.005, untrusted: str = "fallback"):
         super().__init__(d_x=d_x, d_u=d_u, ridge=ridge, history=history, horizon=horizon, Q=Q, R=R,
                          solver=solver, solver_options=solver_options, relative=relative, fast=fast)
-        if lipschitz not in ("lower", "scaled", "validated"):
-            raise ValueError(f"lipschitz: expected 'lower', 'scaled' or 'validated', got {lipschitz!r}")
+        if lipschitz not in LIPSCHITZ:
+            raise ValueError(f"lipschitz: expected one of {list(LIPSCHITZ)}, got {lipschitz!r}")
         if lipschitz_factor is None:
             lipschitz_factor = 3.0 if lipschitz == "scaled" else 1.0
         if not (isinstance(lipschitz_factor, (int, float)) and np.isfinite(lipschitz_factor) and lipschitz_factor > 0):
@@ -202,6 +210,17 @@ class RobustKoopmanMPC(KoopmanMPC):
                 raise ValueError(f"qp_solver: {qp_solver!r} is not installed; installed: {cp.installed_solvers()}")
         self.qp_solver = qp_solver
         self.qp_solver_options = dict(qp_solver_options or {})
+        if tube not in TUBES:
+            raise ValueError(f"tube: expected one of {list(TUBES)}, got {tube!r}")
+        if not (isinstance(alpha, (int, float)) and not isinstance(alpha, bool) and 0 < alpha < 1):
+            raise ValueError(f"alpha: expected a miscoverage level in (0, 1), got {alpha!r}")
+        if not (isinstance(aci_gamma, (int, float)) and not isinstance(aci_gamma, bool)
+                and np.isfinite(aci_gamma) and aci_gamma >= 0):
+            raise ValueError(f"aci_gamma: expected a nonnegative step size, got {aci_gamma!r}")
+        self.tube, self.alpha, self.aci_gamma = tube, float(alpha), float(aci_gamma)
+        if untrusted not in ("fallback", "safe-default"):
+            raise ValueError(f"untrusted: expected 'fallback' or 'safe-default', got {untrusted!r}")
+        self.untrusted = untrusted
         self.online_ridge = online_ridge
         self.tube_penalty = float(slack_penalty if tube_penalty is None else tube_penalty)
         self.online_lipschitz = bool(online_lipschitz)
@@ -228,6 +247,12 @@ class RobustKoopmanMPC(KoopmanMPC):
         self.terminal_set_ = None
         if self.terminal == "ellipsoid":
             self._fit_terminal(dataset)
+        if self.tube == "conformal":
+            task = dataset.task
+            rows = task.P @ m.C_
+            sigma = response_shape(m.A_, m.E_, rows, self.horizon)
+            self.calibration_scores_ = calibration_scores(m, task.P, self.ridge_, self.horizon, sigma)
+            self.calibration_threshold_ = conformal_quantile(self.calibration_scores_, self.alpha)
 
     def _fit_terminal(self, dataset) -> None:
         from .terminal import robust_invariant_ellipsoid
@@ -264,6 +289,9 @@ class RobustKoopmanMPC(KoopmanMPC):
         self.eps_sur_ = cp.Parameter((n, T), name="eps_sur")
         self.W_ = cp.Parameter((max(task.P.shape[0], 1) * T, T), nonneg=True, name="tube_W")
         self.psi_st_ = cp.Parameter(N, name="psi_st")
+        # calibrated back-offs Gamma = c_hat sigma (tube="conformal"), one per constraint row and step
+        self.backoff_ = (cp.Parameter((max(task.P.shape[0], 1), T), nonneg=True, name="conformal_backoff")
+                         if self.tube == "conformal" else None)
         if self.terminal_feasible_:
             self.Wterm_ = cp.Parameter(T, nonneg=True, name="terminal_W")
         self.layers_ = {layer: self._layer_problem(layer, task) for layer in ("",) + self.fallback_layers}
@@ -331,7 +359,9 @@ class RobustKoopmanMPC(KoopmanMPC):
             cost = cp.sum_squares(self.hess_half_ @ u) + self.grad_ @ u + self.cost0_  # = the cost below
         else:
             cost = cp.sum_squares(Qh @ (C @ S[:, 1:] - self.x_ref_)) + cp.sum_squares(Rh @ (U - self.u_ref_))
-        tube = layer in ("", "soft-tube") and (n_s > 0 or bool(self.terminal_feasible_))
+        conformal = self.tube == "conformal" and layer in ("", "soft-tube") and n_s > 0
+        tube = (self.tube == "lipschitz" and layer in ("", "soft-tube")
+                and (n_s > 0 or bool(self.terminal_feasible_)))
         s, slacks, aux = None, [], []
         if tube:
             s = cp.Variable(T, nonneg=True, name="s")                        # distances to the data points
@@ -341,6 +371,8 @@ class RobustKoopmanMPC(KoopmanMPC):
             X = P @ C @ S[:, 1:]
             qT = np.tile(q[:, None], (1, T))
             Gamma = cp.reshape(self.W_ @ s, (n_s, T), order="F") if tube else None  # back-offs (tube module)
+            if conformal:
+                Gamma = self.backoff_                                         # calibrated (conformal module)
             if layer == "":
                 cons.append(X + Gamma <= qT)                                  # tightened (12), hard
             elif layer == "soft-tube":
@@ -388,12 +420,17 @@ class RobustKoopmanMPC(KoopmanMPC):
         self._b = self._b0.copy()
         self.ridge_online_ = self.ridge_
         self.pool_E_ = m.errors_train_.copy()
-        self._lip_pool = LipschitzPool(self.pool_Z_) if self.online == "refit" else None
+        self._lip_pool = LipschitzPool(self.pool_Z_) if self.online == "refit" and self.tube == "lipschitz" else None
         self.L_ = self.L_offline_
         self.offset_ = np.zeros(m.C_.shape[0])
         self._prev = None  # (z_t, eps_sur_0, z_tr_0, L) of the last step, for coverage
         self.coverage_hits_, self.coverage_steps_ = 0, 0
         self.online_points_ = 0
+        if self.tube == "conformal":
+            self.aci_ = AdaptiveConformal(self.alpha, self.aci_gamma, self.calibration_scores_)
+            self._segments = []   # open segments (dicts, see _start_segment and _score_segments)
+            self._applied = None  # the segment started at the current step (appended once its input is known)
+            self.aci_capped_steps_ = 0
         self._refresh_model()
 
     def _assembled(self) -> tuple[np.ndarray, np.ndarray]:
@@ -422,6 +459,9 @@ class RobustKoopmanMPC(KoopmanMPC):
             self._set_hessian(pred)
         task = self.task_
         rows = task.P @ self.model_.C_ if task.P.shape[0] else np.zeros((1, A.shape[0]))
+        if self.tube == "conformal":
+            self.sigma_ = response_shape(A, self.model_.E_, rows, self.horizon)
+            self._set_conformal_backoff()
         tm = tube_matrices(A, self.model_.E_, rows, self.L_, self.horizon)
         self.tube_ = tm
         self._W_value = tm.W_stacked()  # computed once per model/L change
@@ -439,6 +479,63 @@ class RobustKoopmanMPC(KoopmanMPC):
             assign(self.Wterm_, self._Wterm_value)
         self._update_steady_state()
 
+    def _set_conformal_backoff(self) -> None:
+        """``Gamma = c_hat sigma`` from the current threshold and shape (capped finite for the solver)."""
+        c_hat = self.aci_.threshold
+        self.c_hat_ = c_hat
+        with np.errstate(invalid="ignore", over="ignore"):
+            gamma = np.maximum(c_hat, 0.0) * self.sigma_ if np.isfinite(c_hat) else np.full_like(self.sigma_, 1e12)
+        self._gamma_value = np.clip(np.nan_to_num(gamma, nan=1e12, posinf=1e12), 0.0, 1e12)
+        assign(self.backoff_, self._gamma_value)
+
+    def _score_segments(self, x) -> None:
+        """Conformal item of :meth:`_observe`: residuals of the open segments at the new state ``x``.
+
+        Every step opens a segment (its lifted state, disturbance estimate,
+        model, shape and threshold; :meth:`_start_segment`). At each new state
+        every open segment's prediction advances one step under the input
+        applied last, and its residuals ``p_i'(x - xhat)`` update its running
+        score (:func:`~.conformal.segment_score`, incrementally). A segment
+        counts as *missed* for adaptive conformal inference at the first step
+        its score exceeds the threshold it was planned with (its partial score,
+        a lower bound of the full one, enters the pool then and is replaced by
+        the full score when the segment completes), and as *covered* when it
+        completes its ``T`` steps without a miss: failures are reported as
+        soon as they happen, not ``T`` steps later. The one-step coverage is
+        the share of steps whose one-step residuals stayed within ``Gamma_{i,1}``.
+        """
+        P = self.task_.P
+        C, E = self.model_.C_, self.model_.E_
+        if self._applied is not None:
+            self._segments.append(self._applied)
+            self._applied = None
+        u = self.u_prev_
+        aci, T = self.aci_, self.horizon
+        keep = []
+        for seg in self._segments:
+            seg["S"] = seg["A"] @ seg["S"] + seg["B"] @ u + seg["Ed"]
+            k = seg["k"] = seg["k"] + 1
+            r = P @ (x - C @ seg["S"])
+            sig = seg["sigma"][:, k - 1]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                ratio = np.where(sig > 0, r / sig, np.where(r > 0, np.inf, -np.inf))
+            seg["score"] = max(seg["score"], float(np.max(ratio)))
+            if k == 1 and np.isfinite(seg["c"]):
+                self.coverage_steps_ += 1
+                self.coverage_hits_ += int(np.all(r <= seg["c"] * sig + 1e-12))
+            if seg["slot"] is None and seg["score"] > seg["c"]:     # missed: report now
+                aci.record(False)
+                seg["slot"] = aci.add_score(seg["score"])
+            if k >= T:
+                if seg["slot"] is None:
+                    aci.record(True)
+                aci.add_score(seg["score"], replace=seg["slot"])
+            else:
+                keep.append(seg)
+        self._segments = keep
+        if aci.threshold != self.c_hat_:
+            self._set_conformal_backoff()
+
     def _update_steady_state(self) -> None:
         offset = self.offset_ if self.offset_free else None
         psi_st, u_st, _ = steady_state(self.lifting_, self.A_data_, self.B_data_, self.target_, offset)
@@ -449,12 +546,14 @@ class RobustKoopmanMPC(KoopmanMPC):
         assign(self.u_ref_, np.tile(u_st[:, None], (1, self.horizon)))
 
     def _observe(self, psi) -> None:
-        """Learn from the transition that ended at ``psi`` (online items 3-5)."""
+        """Learn from the transition that ended at ``psi`` (online items 3-5; conformal scores and ACI)."""
         n = self.model_.C_.shape[0]
         z = np.concatenate([self.psi_, self.u_prev_])
         x = psi[:n]
         err = x - self.A_data_ @ self.psi_ - self.B_data_ @ self.u_prev_
-        if self._prev is not None:
+        if self.tube == "conformal":
+            self._score_segments(x)
+        elif self._prev is not None:
             z_prev, eps0, ztr0, L = self._prev
             ok, _, _ = one_step_covered(err, eps0, z_prev, ztr0, L)
             self.coverage_hits_ += int(ok)
@@ -472,9 +571,12 @@ class RobustKoopmanMPC(KoopmanMPC):
                 Zp, N = self.pool_Z_, self.psi_.shape[0]
                 self.pool_E_ = self.pool_X_ - Zp[:, :N] @ self.A_data_.T - Zp[:, N:] @ self.B_data_.T
                 self.offset_ = self.pool_E_[-1]
-                self._lip_pool.add(z)                       # (9) over the pool, z-distances kept
-                L_pool = self._lip_pool.bound(self.pool_E_)
                 changed = True
+                if self._lip_pool is not None:
+                    self._lip_pool.add(z)                   # (9) over the pool, z-distances kept
+                    L_pool = self._lip_pool.bound(self.pool_E_)
+                else:                                       # conformal tube: L plays no part
+                    L_pool = 0.0
             else:
                 self.pool_E_ = np.vstack([self.pool_E_, err])
                 new = self.pool_Z_[:-1]
@@ -536,15 +638,20 @@ class RobustKoopmanMPC(KoopmanMPC):
     def _solve(self, psi):
         if self.psi_ is not None:
             self._observe(psi)
-        ref_psi, ref_u = self._reference(psi)
-        Zp = self.pool_Z_
-        N = psi.shape[0]
-        d2 = (np.sum(Zp ** 2, axis=1)[:, None] - 2 * Zp @ np.vstack([ref_psi, ref_u])
-              + np.sum(ref_psi ** 2, axis=0) + np.sum(ref_u ** 2, axis=0))
-        idx = np.argmin(d2, axis=0)
-        assign(self.psi_tr_, Zp[idx, :N].T)
-        assign(self.u_tr_, Zp[idx, N:].T)
-        assign(self.eps_sur_, self.pool_E_[idx].T)
+        conformal = self.tube == "conformal"
+        if conformal:
+            # the offset-free predictor of the calibration (conformal module): eps^sur = d_t at every step
+            assign(self.eps_sur_, np.tile(self.offset_[:, None], (1, self.horizon)))
+        else:
+            ref_psi, ref_u = self._reference(psi)
+            Zp = self.pool_Z_
+            N = psi.shape[0]
+            d2 = (np.sum(Zp ** 2, axis=1)[:, None] - 2 * Zp @ np.vstack([ref_psi, ref_u])
+                  + np.sum(ref_psi ** 2, axis=0) + np.sum(ref_u ** 2, axis=0))
+            idx = np.argmin(d2, axis=0)
+            assign(self.psi_tr_, Zp[idx, :N].T)
+            assign(self.u_tr_, Zp[idx, N:].T)
+            assign(self.eps_sur_, self.pool_E_[idx].T)
         assign(self.psi0_, psi)
         if self.free_ is not None:
             free = free_response(self._A_full(), self.model_.E_, psi, self.eps_sur_.value).ravel(order="F")
@@ -567,17 +674,24 @@ class RobustKoopmanMPC(KoopmanMPC):
             self._last_S = None
             self._prev = None
             self._answered = None
-            return None, StepStats(t_total, status0)
+            if conformal:
+                self._start_segment(psi)
+            return None, StepStats(t_total, status0, extra={"certified": False, "robust": False})
         self._answered = lp
         U = np.array(lp.U.value, dtype=float)
         S = self._surrogate_value(U, lp)
         self._last_S = S
-        z0 = np.concatenate([psi, U[:, 0]])
-        z0_tr = np.concatenate([self.psi_tr_.value[:, 0], self.u_tr_.value[:, 0]])
-        self._prev = (z0, self.eps_sur_.value[:, 0].copy(), z0_tr, self.L_)
         n_s = self.task_.P.shape[0]
         backoffs = np.zeros((self.horizon + 1, n_s))
         slack = 0.0
+        if conformal:
+            self._start_segment(psi)
+            if n_s and layer in ("", "soft-tube"):
+                backoffs[1:] = self._gamma_value.T
+        else:
+            z0 = np.concatenate([psi, U[:, 0]])
+            z0_tr = np.concatenate([self.psi_tr_.value[:, 0], self.u_tr_.value[:, 0]])
+            self._prev = (z0, self.eps_sur_.value[:, 0].copy(), z0_tr, self.L_)
         if n_s and lp.s is not None:
             # the plan's own tube: W s* with the least admissible s* (s has no cost, so the solver's s
             # may be any larger value; W >= 0 makes W s* <= W s, so the plan meets X + W s* <= q too)
@@ -587,10 +701,56 @@ class RobustKoopmanMPC(KoopmanMPC):
             slack = float(sum(np.sum(v.value) for v in lp.slacks))
         planned = (self.model_.C_ @ S).T
         # status: that of the robust problem itself (not of the layer that answered)
+        # certified: the robust layer acted with a calibrated tube (a Lipschitz-tube step is robust, not calibrated)
+        certified = layer == "" and conformal and bool(np.isfinite(self.c_hat_))
         stats = StepStats(t_total, status0, float(lp.problem.value),
                           fallback=layer, planned_states=planned, backoffs=backoffs,
-                          extra={"slack": slack, "L_eps": self.L_, "layer_status": status})
+                          extra={"slack": slack, "L_eps": self.L_, "layer_status": status,
+                                 "certified": certified, "robust": layer == ""})
+        if layer != "" and self.untrusted == "safe-default" and not self._one_step_safe(psi, U, S):
+            # item 8: no certified layer, and the one-step tube cannot keep the next state safe under the
+            # untightened layer's input: that layer trusts a model the tube does not back; apply the safe input
+            self._force_safe = True
+            self._last_S = None
+            self._prev = None   # the applied input is not the plan's: no one-step coverage sample
+            stats.planned_states = stats.backoffs = None
+            return None, stats
         return U, stats
+
+    def _one_step_safe(self, psi, U, S) -> bool:
+        """Whether the one-step tube keeps the next state of plan ``(U, S)`` inside the safe set (item 8).
+
+        ``p_i' C S_1 + Gamma_{i,1} <= q_i`` for every row, with the one-step
+        back-off of the tube in use: ``c_hat sigma_{i,1}`` (conformal) or
+        ``||p_i' C E|| L ||[Psi_0; u_0] - z_0^tr||`` (Lipschitz, the ``j = 0``
+        term of the tube bound, with the data point the surrogate used).
+        """
+        task = self.task_
+        if not task.P.shape[0]:
+            return True
+        x1 = task.P @ (self.model_.C_ @ S[:, 1])
+        if self.tube == "conformal":
+            g1 = self._gamma_value[:, 0]
+        else:
+            z0 = np.concatenate([psi, U[:, 0]])
+            z0_tr = np.concatenate([self.psi_tr_.value[:, 0], self.u_tr_.value[:, 0]])
+            g1 = np.linalg.norm(task.P @ self.model_.C_ @ self.model_.E_, axis=1) * self.L_ * np.linalg.norm(z0 - z0_tr)
+        return bool(np.all(x1 + g1 <= task.q + 1e-9))
+
+    def _fallback(self, psi, stats):
+        """The base fallbacks, except after item 8's refusal: the task's safe input (``safe-default``)."""
+        if getattr(self, "_force_safe", False):
+            self._force_safe = False
+            self.plan_ = None
+            return self.u_default_, "safe-default"
+        return super()._fallback(psi, stats)
+
+    def _start_segment(self, psi) -> None:
+        """Open the conformal segment of this step (scored as the next ``T`` states arrive)."""
+        self.aci_capped_steps_ += int(self.aci_.capped)
+        A, B = self._assembled()
+        self._applied = {"S": psi.copy(), "Ed": self.model_.E_ @ self.offset_, "A": A, "B": B, "sigma": self.sigma_,
+                         "c": self.c_hat_, "k": 0, "score": -np.inf, "slot": None}
 
     def _set_hessian(self, pred) -> None:
         """Condensed cost, part 1 (per model change): ``H = Bx' Qbar Bx + Rbar``.
@@ -654,6 +814,16 @@ class RobustKoopmanMPC(KoopmanMPC):
         """
         if not self._pairs[0].size:
             return set()
+        if self.tube == "conformal":
+            # constant back-offs: Gamma_i + Gamma_k > q_i + q_k at some step proves the robust layer infeasible
+            g = self._gamma_value
+            excess = g[self._pairs[0]] + g[self._pairs[1]] > self._pairs[2][:, None] * (1 + 1e-9) + 1e-9   # (pairs, T)
+            out = set()
+            if np.any(excess):
+                out.add("")
+                if np.any(excess[:, 0]):
+                    out.add("soft-tube")
+            return out
         d0 = psi - self.psi_tr_.value[:, 0]
         s0 = float(self._distance_bound(d0[:, None], np.zeros((self.u_tr_.shape[0], 1)))[0])
         excess = self._pair_W0 * s0 > self._pairs[2] * (1 + 1e-9) + 1e-9     # (T, pairs)
@@ -687,7 +857,20 @@ class RobustKoopmanMPC(KoopmanMPC):
             "online_points": int(getattr(self, "online_points_", 0)),
             "ridge_final": float(getattr(self, "ridge_online_", self.ridge_)),
             "terminal_feasible": self.terminal_feasible_,
+            "tube": self.tube,
         })
+        if self.tube == "conformal":
+            aci = getattr(self, "aci_", None)
+            info.update({
+                "alpha": self.alpha,
+                "calibration_scores": int(np.size(self.calibration_scores_)),
+                "c_hat_offline": float(self.calibration_threshold_),
+                "c_hat_final": float(aci.threshold) if aci is not None else float("nan"),
+                "alpha_final": float(aci.alpha_t) if aci is not None else float("nan"),
+                "aci_updates": int(aci.updates) if aci is not None else 0,
+                "aci_miss_rate": (aci.misses / aci.updates) if aci is not None and aci.updates else float("nan"),
+                "aci_capped_steps": int(getattr(self, "aci_capped_steps_", 0)),
+            })
         if hasattr(self, "A_data_"):
             A = self._A_full()
             info["A_norm_final"] = float(np.linalg.norm(A, 2))

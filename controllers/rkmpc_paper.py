@@ -124,6 +124,14 @@ class PaperRobustKoopmanMPC(KoopmanMPC):
     def __init__(self, *args, lipschitz_factor: float = 1.0, terminal: str = "paper",
                  sdp_solver: str = "CLARABEL", **kwargs):
         super().__init__(*args, **kwargs)
+        if self.relative:
+            # (15b) propagates ||Psi_t - Psi_t^sur|| with the error entering as ||E eps|| = ||eps_x||; with the
+            # relative lifting every delayed copy is shifted by the current state, so E = [I; -I; ...; 0] and
+            # ||E|| = sqrt(1 + d_x): the printed bound would be too small by that factor. Refused, not patched.
+            raise ValueError(
+                f"relative: rkmpc-paper implements (15b) as printed, which assumes ||E eps|| = ||eps_x||; the "
+                f"relative lifting {list(self.relative)!r} makes ||E|| = sqrt(1 + d_x) = {np.sqrt(1 + self.d_x):.3g}. "
+                "Use rkmpc (its tube propagates E exactly) or drop `relative`")
         if not (isinstance(lipschitz_factor, (int, float)) and np.isfinite(lipschitz_factor) and lipschitz_factor > 0):
             raise ValueError(f"lipschitz_factor: expected a positive number, got {lipschitz_factor!r}")
         if terminal not in ("paper", "none"):

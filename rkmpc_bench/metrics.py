@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-__all__ = ["episode_metrics", "summarize", "TIMING_COLUMNS", "wilson_interval", "tracking_cost", "tube_metrics", "apply_certificates"]
+__all__ = ["episode_metrics", "summarize", "TIMING_COLUMNS", "wilson_interval", "tracking_cost", "tube_metrics", "certified_metrics", "apply_certificates"]
 
 #: Columns that legitimately differ between two runs of the same config and seed.
 TIMING_COLUMNS = (
@@ -66,8 +66,26 @@ def episode_metrics(steps: pd.DataFrame, violation_tol: float, reach_tol: float,
         "solver_time_max_s": float(np.nanmax(solv)) if solv.size and np.any(np.isfinite(solv)) else float("nan"),
         "infeasible_steps": int((~acted["status"].isin(["optimal", "optimal_inaccurate"])).sum()),
         "fallback_steps": int(acted["fallback"].astype(bool).sum()),
+        **certified_metrics(steps, violation_tol),
         **tube_metrics(steps),
     }
+
+
+def certified_metrics(steps: pd.DataFrame, violation_tol: float) -> dict:
+    """Certified-step accounting of one episode.
+
+    ``certified_rate``: share of acted steps whose action came from a robust
+    layer with a calibrated tube (the step row's ``certified``);
+    ``violations_certified`` / ``violations_uncertified``: violating states
+    ``x_{t+1}`` counted by whether the step ``t`` that chose ``u_t`` was certified.
+    """
+    nan = float("nan")
+    if "certified" not in steps or len(steps) < 2:
+        return {"certified_rate": nan, "violations_certified": 0, "violations_uncertified": 0}
+    cert = steps["certified"].fillna(False).astype(bool).to_numpy()[:-1]
+    viol = steps["violation"].to_numpy(float)[1:] > violation_tol
+    return {"certified_rate": float(cert.mean()), "violations_certified": int(np.sum(viol & cert)),
+            "violations_uncertified": int(np.sum(viol & ~cert))}
 
 
 def tube_metrics(steps: pd.DataFrame) -> dict:
@@ -195,6 +213,12 @@ def summarize(episodes: pd.DataFrame) -> pd.DataFrame:
             "wall_time_max_s": float(ok["wall_time_max_s"].max()),
             "solver_time_mean_s": float(ok["solver_time_mean_s"].mean()),
         })
+        if "certified_rate" in ok:
+            rate = pd.to_numeric(ok["certified_rate"], errors="coerce")
+            w = ok["steps"][rate.notna()]
+            row["certified_rate"] = float((rate[rate.notna()] * w).sum() / w.sum()) if w.sum() > 0 else float("nan")
+            row["violations_certified"] = int(ok["violations_certified"].sum())
+            row["violations_uncertified"] = int(ok["violations_uncertified"].sum())
         if "tracking_cost" in ok:
             cost = pd.to_numeric(ok["tracking_cost"], errors="coerce")
             row["tracking_cost_mean"] = float(cost.mean())

@@ -909,6 +909,8 @@ SAFETY_COLUMNS = (
     ("infeasible step rate", "infeasible_step_rate", "num"),
     ("fallback step rate", "fallback_step_rate", "num"),
     ("coverage (mean)", "coverage_mean", "num"),
+    ("certified step rate", "certified_rate", "num"),
+    ("violating steps: certified / uncertified", ("violations_certified", "violations_uncertified"), "pair"),
     ("tube valid plans", "tube_valid_plans", "num"),
     ("tube valid (plan, k)", "tube_valid_rate", "num"),
     ("worst deviation / back-off", "tube_worst_ratio_max", "num"),
@@ -958,6 +960,8 @@ def _safety_md(summary: pd.DataFrame) -> str:
                 cells.append(_fmt_int(r[key]))
             elif kind == "ci":
                 cells.append(_fmt_rate_ci(*(r[k] for k in key)))
+            elif kind == "pair":
+                cells.append(" / ".join(_fmt_int(r[k]) for k in key))
             else:
                 cells.append(fmt(r[key]))
         rows.append(cells)

@@ -13,7 +13,9 @@ Tables (the documented schema, see README):
   ``x_t`` (columns named after the task's state names), the action ``u_t``
   applied at ``t`` (empty in the last row), ``violation`` = ``max(P x_t - q)``,
   the step's ``wall_time_s`` (measured around ``act``), ``solver_time_s``,
-  ``status``, ``fallback`` (bool) and ``fallback_kind``;
+  ``status``, ``fallback`` (bool), ``fallback_kind`` (the layer or fallback that acted) and
+  ``certified`` (the controller's robust layer with a calibrated tube chose the action;
+  ``StepStats.extra["certified"]``);
 * ``episodes.csv``: one row per episode (see :mod:`rkmpc_bench.metrics`);
 * ``summary.csv``: one row per env x controller x scenario over seeds;
 * ``plans.csv``: at the steps ``plan_steps`` of the config, the planned state
@@ -155,10 +157,11 @@ def _row(t, x, u, task, info, wall, stats) -> dict:
     row["action_clipped"] = bool(info.get("action_clipped", False)) if stats is not None else False
     row["wall_time_s"] = wall
     if stats is None:
-        row.update(solver_time_s=np.nan, status="", objective=np.nan, fallback=False, fallback_kind="")
+        row.update(solver_time_s=np.nan, status="", objective=np.nan, fallback=False, fallback_kind="", certified=False)
     else:
         row.update(solver_time_s=stats.solver_time_s, status=stats.status, objective=stats.objective,
-                   fallback=bool(stats.fallback), fallback_kind=stats.fallback)
+                   fallback=bool(stats.fallback), fallback_kind=stats.fallback,
+                   certified=bool(stats.extra.get("certified", False)) if stats.extra else False)
     return row
 
 
@@ -245,7 +248,8 @@ EPISODE_COLUMNS = (
     "violation_rate", "min_margin", "final_error", "rms_error", "reached_target", "wall_time_min_s",
     "wall_time_mean_s", "wall_time_p95_s", "wall_time_max_s", "solver_time_mean_s", "solver_time_max_s",
     "infeasible_steps", "fallback_steps", "L_eps", "A_norm", "terminal_feasible", "n_train", "near_bound_steps",
-    "near_bound_time_s", "tracking_cost", "tube_checked_plans", "tube_valid_rate", "tube_valid_plans",
+    "near_bound_time_s", "certified_rate", "violations_certified", "violations_uncertified", "tracking_cost",
+    "tube_checked_plans", "tube_valid_rate", "tube_valid_plans",
     "tube_worst_ratio", "uncertainty", "error",
 )
 

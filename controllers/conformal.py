@@ -1,0 +1,273 @@
+r"""Calibrated tubes: back-offs from conformal prediction of multi-step residuals along the constraint rows.
+
+The Lipschitz tube of :mod:`rkmpc_bench.controllers.tube` is sound only if
+``L`` is a valid Lipschitz constant where the system goes, and an estimate
+from data is not (ERRATA 8, 13): measured on the true system its back-offs
+held at every step of 82-92 % of the plans on the stress scenarios. This
+module calibrates the back-offs instead, so that they hold as often as they
+claim.
+
+Predictor and residuals
+-----------------------
+The plan of the conformal ``rkmpc`` (``tube="conformal"``) is the model's
+offset-free prediction from the current lifted state ``Psi_t`` under the
+plan's inputs, with the last realised one-step residual ``d_t`` as a constant
+disturbance estimate (item 5 of :mod:`~rkmpc_bench.controllers.rkmpc`)::
+
+    S_0 = Psi_t,   S_{j+1} = A S_j + B u_{t+j} + E d_t,   xhat_{t+k|t} = C S_k.
+
+For a constraint row ``p_i`` (row ``i`` of ``P``) and a step ``k = 1..T`` the
+residual is ``r_{i,k} = p_i' (x_{t+k} - xhat_{t+k|t})``: only its *upper*
+tail matters, since the constraint is ``p_i' x <= q_i``. Bounding each row's
+residual directly (not ``||Psi_{t+k} - S_k||`` in the lifted space) keeps a
+44-state lifting from inflating the tube (issue: tubes along the rows).
+
+Score (one per plan segment)
+----------------------------
+A plan is valid when ``r_{i,k} <= Gamma_{i,k}`` for *every* row and step, so
+the calibrated object is a whole segment. With the response shape
+
+    sigma_{i,k} = sum_{j<k} || p_i' C A^j E ||,        k = 1..T,
+
+(the back-off of row ``i`` at step ``k`` if the model error had norm 1 at every
+step, the model's own response to it as in the Lipschitz tube), the score of a
+segment observed for ``K <= T`` steps is
+
+    c = max_{i, k <= K} r_{i,k} / sigma_{i,k},
+
+and the back-offs are ``Gamma_{i,k} = c_hat sigma_{i,k}``: the plan's tube
+holds at every row and step exactly when the segment's score is at most
+``c_hat``.
+
+Guarantees and what they rest on
+--------------------------------
+* **Split / cross conformal (offline).** :func:`calibration_scores` scores the
+  training data out of sample: the data are cut into folds (one per
+  trajectory, or contiguous blocks of one long trajectory), the model is
+  refitted without each fold and scores every segment of the fold.
+  :func:`conformal_quantile` returns the ``ceil((n + 1)(1 - alpha))``-th
+  smallest of the ``n`` scores (``+inf`` when that rank exceeds ``n``). If the
+  new segment's score and the calibration scores are exchangeable, split
+  conformal gives ``P(c <= c_hat) >= 1 - alpha`` (marginal coverage, Vovk et
+  al.; Lei et al. 2018); with refitted folds (cross-conformal / CV+) the
+  guarantee weakens to ``1 - 2 alpha`` (Barber et al. 2021). Two assumptions
+  are *not* met in closed loop and are stated here rather than hidden: the
+  closed loop leaves the data (no exchangeability), and the training
+  segments are at most as long as the trajectories (``N_D = 30`` as 5 x 6:
+  ``K <= 6`` while ``T = 10``). Beyond the calibrated length the back-offs
+  rest on the shape ``sigma`` (the response tube) scaled by the calibrated
+  ``c_hat``: that extrapolation is what stands in for the missing 10-step
+  residuals until online data exist.
+* **Adaptive conformal inference (online).** :class:`AdaptiveConformal`
+  (Gibbs and Candès 2021): after each segment whose ``T`` steps have been
+  observed, ``alpha_{t+1} = alpha_t + gamma (alpha - err_t)`` with
+  ``err_t = 1`` when that segment's score exceeded the threshold it was
+  planned with, and the threshold is the ``1 - alpha_t`` conformal quantile of
+  the offline and online scores. For *any* sequence of scores, exchangeable
+  or not, the long-run miscoverage satisfies
+  ``|mean_t err_t - alpha| <= (max(alpha_1, 1 - alpha_1) + gamma) / (gamma n)``
+  after ``n`` updates: a long-run average, not a per-step guarantee.
+  One deviation, counted in the tables: when ``1 - alpha_t`` exceeds the
+  finite-sample level ``n / (n + 1)`` of the ``n`` scores, ACI's threshold is
+  ``+inf`` (an infinite back-off: the robust problem is infeasible and no step
+  is certified until enough covered segments raise ``alpha_t`` again). Here
+  the threshold is then the largest score seen, the widest tube the data
+  support (``capped``); the bound above holds for the uncapped sequence only,
+  and ``aci_capped_steps`` reports how often the cap was in force.
+
+Nothing here is a worst-case certificate: a calibrated tube promises a
+frequency, and the runner measures it on the true system (tube validity).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["response_shape", "segment_score", "calibration_scores", "conformal_quantile", "AdaptiveConformal"]
+
+#: At most this many calibration folds (refits) however many trajectories there are.
+MAX_FOLDS = 20
+
+
+def response_shape(A: np.ndarray, E: np.ndarray, rows: np.ndarray, T: int) -> np.ndarray:
+    """``sigma[i, k-1] = sum_{j<k} ||rows_i A^j E||`` for ``k = 1..T`` (module docstring), shape ``(n_rows, T)``."""
+    rows = np.asarray(rows, dtype=float)
+    AkE = E
+    G = np.empty((rows.shape[0], T))
+    with np.errstate(over="ignore", invalid="ignore"):
+        for j in range(T):
+            G[:, j] = np.linalg.norm(rows @ AkE, axis=1)
+            AkE = A @ AkE
+    sigma = np.cumsum(G, axis=1)
+    return np.nan_to_num(sigma, nan=np.inf, posinf=np.inf)
+
+
+def predict_segment(A, B, E, C, psi0, U, d) -> np.ndarray:
+    """``xhat_{k}``, ``k = 1..K`` (shape ``(K, n)``) of the offset-free predictor from ``psi0`` under ``U`` (K, m)."""
+    S = np.asarray(psi0, dtype=float)
+    Ed = E @ np.asarray(d, dtype=float)
+    out = np.empty((len(U), C.shape[0]))
+    with np.errstate(over="ignore", invalid="ignore"):
+        for k, u in enumerate(U):
+            S = A @ S + B @ u + Ed
+            out[k] = C @ S
+    return out
+
+
+def segment_score(residuals: np.ndarray, sigma: np.ndarray) -> float:
+    """``max_{i,k<=K} r_{i,k} / sigma_{i,k}`` for residuals of shape ``(K, n_rows)`` and the shape ``(n_rows, T)``."""
+    R = np.asarray(residuals, dtype=float)
+    if R.size == 0:
+        return -np.inf
+    K = R.shape[0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = R / sigma[:, :K].T
+    ratio = np.where(np.isfinite(ratio), ratio, np.where(R > 0, np.inf, -np.inf))
+    return float(np.max(ratio))
+
+
+def _folds(traj_ids: np.ndarray, T: int) -> list[np.ndarray]:
+    """Row masks of the calibration folds (module docstring): whole trajectories, else contiguous blocks."""
+    ids = np.unique(traj_ids)
+    n_rows = traj_ids.size
+    if ids.size >= 5:
+        groups = np.array_split(ids, min(ids.size, MAX_FOLDS))
+        return [np.isin(traj_ids, g) for g in groups]
+    block = max(T, math.ceil(n_rows / 10))
+    masks = []
+    for tid in ids:
+        rows = np.flatnonzero(traj_ids == tid)
+        for start in range(0, rows.size, block):
+            m = np.zeros(n_rows, dtype=bool)
+            m[rows[start:start + block]] = True
+            masks.append(m)
+    return masks if len(masks) >= 2 else []
+
+
+def calibration_scores(model, P: np.ndarray, ridge: float, T: int, sigma: np.ndarray) -> np.ndarray:
+    """Out-of-sample segment scores of the training data (cross-conformal, module docstring).
+
+    Parameters
+    ----------
+    model : rkmpc_bench.koopman.KoopmanModel
+        The fitted model (its lifted training rows, trajectory ids and lifting are used).
+    P : ndarray (n_s, n)
+        Constraint rows.
+    ridge : float
+        Ridge of each fold's refit (the model's own).
+    T : int
+        Horizon: segments are scored for ``K = min(T, steps left in the fold)`` steps.
+    sigma : ndarray (n_s, T)
+        The response shape of the full model (:func:`response_shape`).
+
+    Returns
+    -------
+    ndarray
+        One score per training transition that starts a segment; empty with
+        fewer than two folds.
+    """
+    psi, u, x_next = model.psi_train_, model.u_train_, model.x_next_train_
+    ids = model.trajectory_ids_
+    lifting = model.lifting_
+    N = psi.shape[1]
+    Z = np.hstack([psi, u])
+    C, E = model.C_, model.E_
+    scores = []
+    for mask in _folds(ids, T):
+        train = ~mask
+        Zt, Yt = Z[train], x_next[train]
+        G = Zt.T @ Zt + ridge * np.eye(Z.shape[1])
+        try:
+            Wt = np.linalg.solve(G, Zt.T @ Yt) if ridge > 0 else np.linalg.lstsq(Zt, Yt, rcond=None)[0]
+        except np.linalg.LinAlgError:
+            Wt = np.linalg.lstsq(Zt, Yt, rcond=None)[0]
+        A_data, B_data = Wt[:N].T, Wt[N:].T
+        A, B, _ = lifting.assemble(A_data, B_data)
+        rows = np.flatnonzero(mask)
+        # contiguous runs of the fold within one trajectory
+        runs = np.split(rows, np.flatnonzero((np.diff(rows) != 1) | (np.diff(ids[rows]) != 0)) + 1)
+        for run in runs:
+            one_step = x_next[run] - psi[run] @ A_data.T - u[run] @ B_data.T   # residual of each transition
+            for a in range(run.size):
+                K = min(T, run.size - a)
+                idx = run[a:a + K]
+                d = one_step[a - 1] if a > 0 else np.zeros(C.shape[0])        # offset known at that time
+                xhat = predict_segment(A, B, E, C, psi[idx[0]], u[idx], d)
+                scores.append(segment_score((x_next[idx] - xhat) @ P.T, sigma))
+    return np.asarray(scores, dtype=float)
+
+
+def conformal_quantile(scores, alpha: float) -> float:
+    """The ``ceil((n + 1)(1 - alpha))``-th smallest score (``+inf`` if that rank exceeds ``n`` or ``alpha <= 0``)."""
+    s = np.sort(np.asarray(scores, dtype=float))
+    n = s.size
+    if alpha >= 1:
+        return -np.inf
+    if alpha <= 0 or n == 0:
+        return np.inf
+    rank = math.ceil((n + 1) * (1 - alpha))
+    return float(s[rank - 1]) if rank <= n else np.inf
+
+
+@dataclass
+class AdaptiveConformal:
+    """Adaptive conformal inference on segment scores (module docstring).
+
+    Parameters
+    ----------
+    alpha : float
+        Target miscoverage (share of plans whose tube may fail), in (0, 1).
+    gamma : float
+        Step size of the level update (>= 0; 0: plain split conformal).
+    scores : array_like
+        Offline calibration scores; online scores are appended.
+    """
+
+    alpha: float
+    gamma: float
+    scores: list = field(default_factory=list)
+    alpha_t: float = float("nan")
+    updates: int = 0
+    misses: int = 0
+
+    def __post_init__(self):
+        self.scores = [float(s) for s in self.scores]
+        self.alpha_t = self.alpha
+        self._refresh()
+
+    def _refresh(self) -> None:
+        q = conformal_quantile(self.scores, self.alpha_t)
+        self.capped = bool(not np.isfinite(q) and q > 0 and self.scores)
+        self._threshold = float(np.max(self.scores)) if self.capped else q
+
+    @property
+    def threshold(self) -> float:
+        """``c_hat_t``: the ``1 - alpha_t`` conformal quantile of the scores so far."""
+        return self._threshold
+
+    def record(self, covered: bool) -> None:
+        """The level update of one segment: ``alpha_{t+1} = alpha_t + gamma (alpha - err_t)``."""
+        self.alpha_t = self.alpha_t + self.gamma * (self.alpha - (0.0 if covered else 1.0))
+        self.updates += 1
+        self.misses += int(not covered)
+        self._refresh()
+
+    def add_score(self, score: float, replace: int | None = None) -> int:
+        """Add a segment's score to the pool (or overwrite entry ``replace``); return its index."""
+        if replace is None:
+            self.scores.append(float(score))
+            replace = len(self.scores) - 1
+        else:
+            self.scores[replace] = float(score)
+        self._refresh()
+        return replace
+
+    def update(self, score: float, threshold_used: float) -> bool:
+        """Record a completed segment's score; return whether it was covered by ``threshold_used``."""
+        covered = bool(score <= threshold_used)
+        self.add_score(score)
+        self.record(covered)
+        return covered
+

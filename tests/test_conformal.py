@@ -1,0 +1,118 @@
+"""Calibrated tubes: conformal quantiles, adaptive conformal inference, the conformal rkmpc and its accounting."""
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from rkmpc_bench.config import parse_experiment
+from rkmpc_bench.controllers.conformal import (AdaptiveConformal, conformal_quantile, response_shape,
+                                               segment_score)
+from rkmpc_bench.controllers.registry import make_controller
+from rkmpc_bench.metrics import certified_metrics
+from rkmpc_bench.runner import run_experiment
+
+
+def test_split_conformal_quantile_has_marginal_coverage_on_iid_scores():
+    """P(new <= q) >= 1 - alpha, and at most 1 - alpha + 1/(n + 1), for exchangeable (here i.i.d.) scores."""
+    rng = np.random.default_rng(0)
+    for n, alpha in ((19, 0.05), (30, 0.05), (100, 0.1)):
+        trials = 20000
+        cal = rng.standard_exponential((trials, n))
+        new = rng.standard_exponential(trials)
+        q = np.array([conformal_quantile(c, alpha) for c in cal])
+        cover = float(np.mean(new <= q))
+        half = 3 * np.sqrt(0.25 / trials)
+        assert cover >= 1 - alpha - half
+        assert cover <= 1 - alpha + 1 / (n + 1) + half
+
+
+def test_conformal_quantile_edge_cases():
+    assert conformal_quantile([1.0, 2.0], 0.05) == np.inf      # rank 3 > n = 2
+    assert conformal_quantile([], 0.1) == np.inf
+    assert conformal_quantile(np.arange(19.0), 0.05) == 18.0    # rank ceil(20 * 0.95) = 19: the largest
+
+
+def test_aci_long_run_miscoverage_tracks_alpha_under_a_shift():
+    """Gibbs and Candes: |mean err - alpha| <= (max(alpha, 1 - alpha) + gamma) / (gamma n) for any sequence."""
+    rng = np.random.default_rng(1)
+    alpha, gamma, n = 0.1, 0.02, 4000
+    aci = AdaptiveConformal(alpha, gamma, list(rng.standard_exponential(50)))
+    misses = 0
+    for t in range(n):
+        scale = 1.0 if t < n // 2 else 3.0             # the distribution shifts halfway
+        score = scale * rng.standard_exponential()
+        misses += not aci.update(score, aci.threshold)
+    bound = (max(alpha, 1 - alpha) + gamma) / (gamma * n)
+    assert abs(misses / n - alpha) <= bound + 0.02          # + the cap's effect (documented deviation)
+    assert aci.updates == n
+
+
+def test_segment_score_is_the_least_scale_that_covers():
+    sigma = np.array([[1.0, 2.0, 3.0], [1.0, 1.0, 1.0]])
+    R = np.array([[0.5, -1.0], [1.0, 0.2], [0.3, 0.9]])      # (K, rows)
+    c = segment_score(R, sigma)
+    assert c == pytest.approx(0.9)
+    assert np.all(R <= c * sigma[:, :3].T + 1e-12)
+
+
+def test_response_shape_is_cumulative_gain():
+    A = np.array([[0.5, 0.0], [0.0, 0.2]])
+    E = np.array([[1.0], [0.0]])
+    sigma = response_shape(A, E, np.array([[1.0, 0.0]]), 3)
+    np.testing.assert_allclose(sigma, [[1.0, 1.5, 1.75]])
+
+
+def test_conformal_rkmpc_backoffs_are_the_threshold_times_the_shape(tiny_config, tmp_path):
+    tiny_config["controllers"] = [{"name": "rkmpc", "label": "conformal", "params": {"tube": "conformal"}}]
+    tiny_config["episode_steps"] = 25
+    tiny_config["plan_steps"] = [0]
+    res = run_experiment(parse_experiment(tiny_config), output_dir=tmp_path, progress=False, certify=False)
+    ep = res.episodes
+    assert (ep["error"].fillna("") == "").all()
+    assert (ep["calibration_scores"] == 30).all()            # one segment per training transition, 5 folds
+    assert np.isfinite(ep["c_hat_offline"]).all()
+    steps = res.steps
+    acted = steps[steps["wall_time_s"].notna()]
+    robust = acted["fallback_kind"].fillna("") == ""
+    assert (acted["certified"] == robust).all()               # certified exactly when the robust layer acted
+    assert robust.any()
+    # plans of the robust layer carry Gamma_{i,k} = c_hat sigma_{i,k}: nondecreasing in k, zero at k = 0
+    p = res.plans
+    bcols = [c for c in p.columns if c.startswith("backoff_")]
+    for _, g in p.groupby("run_id"):
+        b = g.sort_values("k")[bcols].to_numpy()
+        assert np.all(b[0] == 0) and np.all(np.diff(b[1:], axis=0) >= -1e-12)
+
+
+def test_bad_conformal_parameters_name_the_field():
+    for kw, field in (({"tube": "gauss"}, "tube"), ({"alpha": 1.5}, "alpha"), ({"aci_gamma": -1}, "aci_gamma"),
+                      ({"untrusted": "maybe"}, "untrusted")):
+        with pytest.raises(ValueError, match=field):
+            make_controller("rkmpc", kw)
+
+
+def test_rkmpc_paper_refuses_the_relative_lifting():
+    with pytest.raises(ValueError, match="relative"):
+        make_controller("rkmpc-paper", {"relative": ["x_p"]})
+
+
+def test_untrusted_safe_default_applies_the_input_set_centre(tiny_config, tmp_path):
+    # weak actuator, case 2: the robust layer is infeasible early and the one-step tube refuses the model
+    tiny_config["env"] = {"id": "rkmpc_bench/Duffing-v0", "kwargs": {"max_force": 2.0}}
+    tiny_config["scenarios"] = tiny_config["scenarios"][1:]
+    tiny_config["controllers"] = [{"name": "rkmpc", "params": {"untrusted": "safe-default", "history": "repeat"}}]
+    tiny_config["seeds"] = [0, 1, 2]
+    tiny_config["episode_steps"] = 30
+    res = run_experiment(parse_experiment(tiny_config), output_dir=tmp_path, progress=False, certify=False)
+    safe = res.steps[res.steps["fallback_kind"] == "safe-default"]
+    assert len(safe), "the weak actuator makes the untightened layer's next state unsafe under the tube"
+    np.testing.assert_allclose(safe["u"].to_numpy(float), 0.0)   # the centre of the symmetric action box
+
+
+def test_certified_metrics_attribute_violations_to_the_step_that_chose_the_input():
+    steps = pd.DataFrame({"t": [0, 1, 2, 3], "certified": [True, False, True, False],
+                          "violation": [-1.0, 0.1, 0.2, -0.5]})
+    m = certified_metrics(steps, 1e-6)
+    # x_1 (violating) was chosen at t = 0 (certified); x_2 (violating) at t = 1 (uncertified)
+    assert m == {"certified_rate": pytest.approx(2 / 3), "violations_certified": 1, "violations_uncertified": 1}
