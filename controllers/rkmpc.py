@@ -34,6 +34,20 @@ What differs from RK-MPC as printed (``rkmpc-paper``), and why:
    :mod:`rkmpc_bench.controllers.terminal`): a robust-invariant ellipsoid from
    an LMI solved once offline; the terminal constraint is tightened by the
    tube in the ellipsoid's norm. ``terminal="none"`` (default) omits it.
+   The LMI certifies the set for the *offline* model and ``L``; after an
+   online refit (or a larger ``L``) that certificate no longer applies: the
+   constraint is still imposed, and each step records whether the certificate
+   is current (``extra["terminal_certificate"]``; ``terminal_stale_steps`` per
+   run). Re-solving the LMI online (25-60 s with SCS, ERRATA) is not done.
+8. **Calibrated tubes, optional.** ``tube="conformal"`` replaces the
+   Lipschitz tube by back-offs calibrated on held-out multi-step residuals
+   along the constraint rows, updated online by adaptive conformal inference
+   (:mod:`rkmpc_bench.controllers.conformal`, which states the guarantees and
+   what they rest on): ``Gamma_{i,k} = c_hat sigma_{i,k}``, a QP. Steps whose
+   robust layer acted with it are ``certified``. ``untrusted="safe-default"``:
+   when an untightened layer answers and the one-step tube cannot keep its
+   next state in the safe set, the input set's centre is applied instead
+   (``fallback="safe-default"``).
 7. **Always an answer.** When the robust problem is infeasible, the
    problem of the next layer is solved, in the order given by
    ``fallback_layers``, and ``fallback`` names the layer that acted. Each
@@ -426,6 +440,7 @@ class RobustKoopmanMPC(KoopmanMPC):
         self._prev = None  # (z_t, eps_sur_0, z_tr_0, L) of the last step, for coverage
         self.coverage_hits_, self.coverage_steps_ = 0, 0
         self.online_points_ = 0
+        self.terminal_stale_steps_ = 0
         if self.tube == "conformal":
             self.aci_ = AdaptiveConformal(self.alpha, self.aci_gamma, self.calibration_scores_)
             self._segments = []   # open segments (dicts, see _start_segment and _score_segments)
@@ -707,6 +722,12 @@ class RobustKoopmanMPC(KoopmanMPC):
                           fallback=layer, planned_states=planned, backoffs=backoffs,
                           extra={"slack": slack, "L_eps": self.L_, "layer_status": status,
                                  "certified": certified, "robust": layer == ""})
+        if self.terminal_feasible_:
+            # the ellipsoid was certified (LMI) for the offline model; a refit since makes that certificate stale:
+            # the terminal constraint is still imposed, but recursive feasibility no longer follows from it
+            fresh = self.A_data_ is self.model_.A_data_ or np.array_equal(self.A_data_, self.model_.A_data_)
+            stats.extra["terminal_certificate"] = bool(fresh and self.L_ <= self.L_offline_)
+            self.terminal_stale_steps_ += int(not stats.extra["terminal_certificate"])
         if layer != "" and self.untrusted == "safe-default" and not self._one_step_safe(psi, U, S):
             # item 8: no certified layer, and the one-step tube cannot keep the next state safe under the
             # untightened layer's input: that layer trusts a model the tube does not back; apply the safe input
@@ -876,4 +897,6 @@ class RobustKoopmanMPC(KoopmanMPC):
             info["A_norm_final"] = float(np.linalg.norm(A, 2))
         if self.terminal == "ellipsoid":
             info["terminal_time_s"] = getattr(self, "terminal_time_s_", float("nan"))
+            # steps whose terminal certificate was made for a model since refitted (or a smaller L)
+            info["terminal_stale_steps"] = int(getattr(self, "terminal_stale_steps_", 0))
         return info
