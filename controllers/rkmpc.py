@@ -39,15 +39,6 @@ What differs from RK-MPC as printed (``rkmpc-paper``), and why:
    constraint is still imposed, and each step records whether the certificate
    is current (``extra["terminal_certificate"]``; ``terminal_stale_steps`` per
    run). Re-solving the LMI online (25-60 s with SCS, ERRATA) is not done.
-8. **Calibrated tubes, optional.** ``tube="conformal"`` replaces the
-   Lipschitz tube by back-offs calibrated on held-out multi-step residuals
-   along the constraint rows, updated online by adaptive conformal inference
-   (:mod:`rkmpc_bench.controllers.conformal`, which states the guarantees and
-   what they rest on): ``Gamma_{i,k} = c_hat sigma_{i,k}``, a QP. Steps whose
-   robust layer acted with it are ``certified``. ``untrusted="safe-default"``:
-   when an untightened layer answers and the one-step tube cannot keep its
-   next state in the safe set, the input set's centre is applied instead
-   (``fallback="safe-default"``).
 7. **Always an answer.** When the robust problem is infeasible, the
    problem of the next layer is solved, in the order given by
    ``fallback_layers``, and ``fallback`` names the layer that acted. Each
@@ -79,6 +70,16 @@ What differs from RK-MPC as printed (``rkmpc-paper``), and why:
    crossed ``y_p <= 0.75`` by up to 0.42, against none): penalising the tube
    makes the plan stay near the data, i.e. not brake, exactly when braking is
    what keeps the state safe (README, results). It stays available.
+
+8. **Calibrated tubes, optional.** ``tube="conformal"`` replaces the
+   Lipschitz tube by back-offs calibrated on held-out multi-step residuals
+   along the constraint rows, updated online by adaptive conformal inference
+   (:mod:`rkmpc_bench.controllers.conformal`, which states the guarantees and
+   what they rest on): ``Gamma_{i,k} = c_hat sigma_{i,k}``, a QP. Steps whose
+   robust layer acted with it are ``certified``. ``untrusted="safe-default"``:
+   when an untightened layer answers and the one-step tube cannot keep its
+   next state in the safe set, the input set's centre is applied instead
+   (``fallback="safe-default"``).
 
 The training points of the surrogate are chosen per step as the pool points
 nearest (in ``[Psi; u]``) to the previous plan shifted by one step (to the

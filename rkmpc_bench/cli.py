@@ -1,4 +1,4 @@
-"""Command-line interface: ``rkmpc-bench run | list | report | compare | sweep``.
+"""Command-line interface: ``rkmpc-bench run | list | report | compare | sweep | certify``.
 
 Thin: it parses arguments, loads a config into an :class:`~rkmpc_bench.config.Experiment`
 and calls the library functions. ``rkmpc-bench run`` with no config runs the
@@ -92,6 +92,45 @@ def cmd_list(args) -> int:
     return 0
 
 
+def cmd_certify(args) -> int:
+    """``rkmpc-bench certify CONFIG``: what each scenario allows under the true model (scenarios.csv)."""
+    from pathlib import Path
+
+    from .certify import certify_experiment, write_scenarios
+    from .config import ConfigError, load_config
+
+    try:
+        exp = load_config(args.config)
+    except ConfigError as exc:
+        print(f"rkmpc-bench: config error: {exc}", file=sys.stderr)
+        return 2
+    out = Path(args.output) if args.output else exp.output_dir()
+    try:
+        df = certify_experiment(exp, progress=not args.no_progress, cache=not args.no_cache, shooting=args.shooting)
+    except ValueError as exc:  # a bad env kwarg or initial state, found when the env is made or reset
+        print(f"rkmpc-bench: config error: {exc}", file=sys.stderr)
+        return 2
+
+    def num(fmt):
+        return lambda v: "" if pd.isna(v) else format(v, fmt)
+
+    view = pd.DataFrame({
+        "scenario": df["scenario"],
+        "v*": df["min_violation"].map(num("+.4f")),
+        "safe path": df["safe_feasible"].map(lambda v: "" if v is None or pd.isna(v) else ("yes" if v else "no")),
+        "oracle J": df["oracle_cost"].map(num(".4g")),
+        "final err": df["oracle_final_error"].map(num(".3g")),
+        "status": df["status_violation"].astype(str).str.slice(0, 40),
+        "time s": df["solve_time_s"].map(num(".2f")),
+        "cached": df["cached"].map(lambda v: "yes" if v is True else ""),
+    })
+    print(f"== {exp.name}: certificates under the true model ({exp.episode_steps} steps)")
+    print(view.to_string(index=False))
+    path = write_scenarios(df, out)
+    print(f"\nscenarios: {path} (input sequences: {path.parent / 'certificates.json'})")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="rkmpc-bench", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -105,6 +144,17 @@ def build_parser() -> argparse.ArgumentParser:
     p_run.set_defaults(func=cmd_run)
     p_list = sub.add_parser("list", help="list envs, controllers and shipped configs")
     p_list.set_defaults(func=cmd_list)
+    p_cert = sub.add_parser("certify", help="certify each scenario under the true model: least worst violation "
+                                            "and oracle cost (scenarios.csv)")
+    p_cert.add_argument("config", help="a YAML file or a shipped config name (rkmpc-bench list)")
+    p_cert.add_argument("--output", "-o", help="folder for scenarios.csv and certificates.json "
+                                               "(default: the config's results folder)")
+    p_cert.add_argument("--no-cache", action="store_true", help="neither read nor write the certificate cache "
+                                                                "($RKMPC_BENCH_CACHE or ~/.cache/rkmpc_bench/certificates)")
+    p_cert.add_argument("--shooting", choices=("auto", "substeps", "steps"), default="auto",
+                        help="shooting nodes at every integration substep or at control steps (default: auto)")
+    p_cert.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p_cert.set_defaults(func=cmd_certify)
     from .report import add_cli as add_report_cli
     from .sweep import add_cli as add_sweep_cli
 
