@@ -59,7 +59,7 @@ def cmd_run(args) -> int:
         return 2
     for exp, (_, out) in zip(exps, jobs):
         try:
-            result = run_experiment(exp, output_dir=out, progress=not args.no_progress)
+            result = run_experiment(exp, output_dir=out, progress=not args.no_progress, certify=not args.no_certify)
         except ConfigError as exc:
             print(f"rkmpc-bench: config error: {exc}", file=sys.stderr)
             return 2
@@ -141,6 +141,9 @@ def build_parser() -> argparse.ArgumentParser:
     p_run.add_argument("--seeds", type=int, help="override: use seeds 0..SEEDS-1")
     p_run.add_argument("--no-progress", action="store_true", help="no progress bar")
     p_run.add_argument("--no-report", action="store_true", help="do not write report.md and figures")
+    p_run.add_argument("--no-certify", action="store_true",
+                       help="skip the scenario certificates under the true model (scenarios.csv, excess_violation, "
+                            "cost_regret); they are cached, so only a first run pays for them")
     p_run.set_defaults(func=cmd_run)
     p_list = sub.add_parser("list", help="list envs, controllers and shipped configs")
     p_list.set_defaults(func=cmd_list)

@@ -179,8 +179,12 @@ def load_results(results_dir) -> Results:
             versions = None
     plans = _read_csv(path / "plans.csv") if (path / "plans.csv").is_file() else None
     scenarios = _read_csv(path / "scenarios.csv") if (path / "scenarios.csv").is_file() else None
-    return Results(path, config, _read_csv(path / "steps.csv"), _read_csv(path / "episodes.csv"),
-                   _read_csv(path / "summary.csv"), plans, versions, scenarios)
+    steps, episodes = _read_csv(path / "steps.csv"), _read_csv(path / "episodes.csv")
+    for df in (steps, episodes, plans):
+        # a sweep over several points repeats run ids (scenario/controller/seed) once per point
+        if df is not None and "point_id" in df and "run_id" in df and df["point_id"].nunique() > 1:
+            df["run_id"] = df["point_id"].astype(str) + "/" + df["run_id"].astype(str)
+    return Results(path, config, steps, episodes, _read_csv(path / "summary.csv"), plans, versions, scenarios)
 
 
 # ----------------------------------------------------------------------------
