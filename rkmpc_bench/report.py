@@ -715,7 +715,7 @@ def choose_tube(res, info, scenario) -> TubeChoice | None:
     true_cols = [f"true_{s}" for s in info.state_names if f"true_{s}" in plan and plan[f"true_{s}"].notna().all()]
     if true_cols and len(true_cols) == len(info.state_names):
         # the honest comparison: the true system under the plan's own inputs, from the same state
-        realised = pd.DataFrame({"t": t_plan + plan["k"].to_numpy(int),
+        realised = pd.DataFrame({"run_id": run_id, "t": t_plan + plan["k"].to_numpy(int),
                                  **{s: plan[f"true_{s}"].to_numpy(float) for s in info.state_names}})
         open_loop = True
     else:

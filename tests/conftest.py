@@ -24,3 +24,17 @@ TINY = {
 def tiny_config():
     """A fresh copy of a tiny two-case, two-controller Duffing config (raw mapping)."""
     return copy.deepcopy(TINY)
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _certificate_cache(tmp_path_factory):
+    """Scenario certificates of the test session go to a fresh cache, never the user's."""
+    import os
+
+    old = os.environ.get("RKMPC_BENCH_CACHE")
+    os.environ["RKMPC_BENCH_CACHE"] = str(tmp_path_factory.mktemp("certificates"))
+    yield
+    if old is None:
+        os.environ.pop("RKMPC_BENCH_CACHE", None)
+    else:
+        os.environ["RKMPC_BENCH_CACHE"] = old

@@ -106,7 +106,7 @@ def test_a_very_short_run_writes_the_standard_tables(which, tmp_path):
         exp = _short(load_config(PAPER), steps=2)
     else:
         exp = _short(load_config(MORE), steps=3, data={"trajectories": 2, "steps": 40})
-    res = run_experiment(exp, output_dir=tmp_path, progress=False)
+    res = run_experiment(exp, output_dir=tmp_path, progress=False, certify=False)  # the certificate (60 s for the quadrotor) has its own tests
     for name in TABLES:
         assert (tmp_path / name).exists(), name
     episodes = pd.read_csv(tmp_path / "episodes.csv")

@@ -177,13 +177,15 @@ def md_table(text: str, heading: str) -> list[dict]:
 
 def nums(cell: str) -> list[float]:
     return [float("nan") if tok == "n/a" else float(tok)
-            for tok in re.findall(r"n/a|-?\d+(?:\.\d+)?(?:e[+-]?\d+)?", cell)]
+            for tok in re.findall(r"n/a|-?inf|-?\d+(?:\.\d+)?(?:e[+-]?\d+)?", cell)]
 
 
 def close(printed: float, value: float) -> bool:
     value = float(value)
     if math.isnan(value) or math.isnan(printed):
         return math.isnan(value) and math.isnan(printed)
+    if math.isinf(value) or math.isinf(printed):
+        return value == printed
     return abs(printed - value) <= REL * abs(value) + 1e-12
 
 
@@ -192,7 +194,9 @@ def check_safety_table(text: str, summary: pd.DataFrame) -> int:
     assert len(rows) == len(summary)
     checked = 0
     for row, (_, s) in zip(rows, summary.iterrows()):
-        assert (row["env"], row["controller"], row["scenario"]) == (s["env"], s["controller"], s["scenario"])
+        # labels may carry "(privileged: ...)" / "(unavoidable)" annotations after the name
+        ctrl, scen = row["controller"].split(" (")[0], row["scenario"].split(" (")[0]
+        assert (row["env"], ctrl, scen) == (s["env"], s["controller"], s["scenario"])
         for header, key, kind in report.SAFETY_COLUMNS:
             keys = (key,) if isinstance(key, str) else key
             if not all(k in summary.columns for k in keys):

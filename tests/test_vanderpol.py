@@ -170,10 +170,11 @@ def test_render_rgb_array():
 
 def test_shipped_config_validates_and_a_short_run_works(tmp_path):
     exp = load_config("vanderpol")
-    assert exp.env.id == ENV_ID and {c.label for c in exp.controllers} == {"nominal-kmpc", "rkmpc-paper", "rkmpc"}
+    assert exp.env.id == ENV_ID and {c.label for c in exp.controllers} == {"nominal-kmpc", "rkmpc-paper", "rkmpc",
+                                                                         "rkmpc-conformal", "oracle-nmpc"}
     validate_experiment(exp)
     raw = yaml.safe_load(shipped_configs()["vanderpol"].read_text())
     raw.update(seeds=[0], episode_steps=8, scenarios=raw["scenarios"][:1])
     result = run_experiment(parse_experiment(raw), output_dir=tmp_path, progress=False)
     assert (result.episodes["error"].fillna("") == "").all(), result.episodes["error"].tolist()
-    assert len(result.episodes) == 3 and {"x1", "x2", "u"} <= set(result.steps.columns)
+    assert len(result.episodes) == 5 and {"x1", "x2", "u"} <= set(result.steps.columns)
