@@ -49,6 +49,8 @@
 # violating, 10/10 reached, median 0.20 m, 5 ms per step. (Earlier versions kept
 # the tube in the fallback layers and crashed in 4/5 runs, then took ~230 ms per
 # step; see the README.) rkmpc-paper never solves (18) here and hovers at the start.
+# rkmpc-conformal: rkmpc with the calibrated tube (tube: conformal), whose robust
+# layer is feasible here (back-offs along the three position rows, not a 48-dim ball).
 name: quadrotor_waypoint_more_data
 env: {id: rkmpc_bench/Quadrotor-v0}
 episode_steps: 200
@@ -75,4 +77,5 @@ scenarios:
 controllers:
   - {name: nominal-kmpc}
   - {name: rkmpc}
+  - {name: rkmpc, label: rkmpc-conformal, params: {tube: conformal}}
   - {name: pid-hover}

@@ -22,16 +22,18 @@
 #     1000 trajectories x 200 steps from random initial states in [-1, 1]^2; the runner
 #     records data from the evaluation initial state, as the Duffing experiment does.
 #   - delays d_x = d_u = 3, Q = I, R = 0.01 (on the action), episodes of 80 steps (4 s),
-#     3 training-data seeds per scenario.
+#     20 training-data seeds per scenario (3 before the calibrated-safety work).
 #   - nominal-kmpc and rkmpc-paper as printed: ridge 0, zero history, ECOS;
-#     rkmpc with its own defaults (ridge 'auto', history 'repeat', online refit, CLARABEL).
+#     rkmpc with its own defaults (ridge 'auto', history 'repeat', online refit, CLARABEL);
+#     rkmpc-conformal: rkmpc with the calibrated tube (tube: conformal, alpha 0.05);
+#     oracle-nmpc: the privileged true-model NMPC (same horizon, cost and input set).
 name: vanderpol
 env:
   id: rkmpc_bench/VanDerPol-v0
   kwargs: {dt: 0.05, substeps: 5}
 episode_steps: 80
 reach_tol: 0.05
-seeds: {range: [0, 3]}
+seeds: {range: [0, 20]}
 data: {trajectories: 10, steps: 20}
 controller_defaults: {d_x: 3, d_u: 3, horizon: 20, Q: [1.0, 1.0], R: 0.01}
 scenarios:
@@ -41,3 +43,5 @@ controllers:
   - {name: nominal-kmpc, params: {ridge: 0.0, history: zeros, solver: ECOS}}
   - {name: rkmpc-paper, params: {ridge: 0.0, history: zeros, solver: ECOS}}
   - {name: rkmpc}
+  - {name: rkmpc, label: rkmpc-conformal, params: {tube: conformal}}
+  - {name: oracle-nmpc}

@@ -59,6 +59,29 @@ controllers:
     - 1.0
     - 1.0
     R: 0.01
+- name: rkmpc
+  label: rkmpc-conformal
+  params:
+    tube: conformal
+  defaults:
+    d_x: 3
+    d_u: 3
+    horizon: 10
+    Q:
+    - 1.0
+    - 1.0
+    R: 0.01
+- name: oracle-nmpc
+  label: oracle-nmpc
+  params: {}
+  defaults:
+    d_x: 3
+    d_u: 3
+    horizon: 10
+    Q:
+    - 1.0
+    - 1.0
+    R: 0.01
 data:
   trajectories: 5
   steps: 6
@@ -93,3 +116,9 @@ plan_steps:
 - 0
 - 10
 output: null
+cost:
+  Q:
+  - 1.0
+  - 1.0
+  R: 0.01
+tube_check_every: 1

@@ -111,6 +111,32 @@ controllers:
     - 0.1
     - 0.1
     R: 0.1
+- name: rkmpc
+  label: rkmpc-conformal
+  params:
+    relative:
+    - x
+    - y
+    - z
+    tube: conformal
+  defaults:
+    d_x: 2
+    d_u: 2
+    horizon: 15
+    Q:
+    - 1.0
+    - 1.0
+    - 1.0
+    - 10.0
+    - 10.0
+    - 10.0
+    - 1.0
+    - 1.0
+    - 1.0
+    - 0.1
+    - 0.1
+    - 0.1
+    R: 0.1
 - name: pid-hover
   label: pid-hover
   params: {}
@@ -149,3 +175,19 @@ plan_steps:
 - 0
 - 10
 output: null
+cost:
+  Q:
+  - 1.0
+  - 1.0
+  - 1.0
+  - 10.0
+  - 10.0
+  - 10.0
+  - 1.0
+  - 1.0
+  - 1.0
+  - 0.1
+  - 0.1
+  - 0.1
+  R: 0.1
+tube_check_every: 1
