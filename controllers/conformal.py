@@ -271,3 +271,55 @@ class AdaptiveConformal:
         self.record(covered)
         return covered
 
+
+
+def prediction_skill(model, ridge: float, T: int) -> float:
+    """Held-out multi-step skill of the model against persistence: ``RMS(model) / RMS(persistence)``.
+
+    On the same held-out folds as :func:`calibration_scores`, every segment of
+    up to ``T`` steps is predicted by the fold's model (the offset-free
+    predictor of the module docstring) and by persistence (``xhat_{t+k} =
+    x_t``); both errors are scaled per state by the data's standard deviation
+    and pooled over all segments and steps. A ratio above 1 means the model
+    predicts its own held-out data worse than doing nothing would: it is not
+    to be trusted anywhere, which is what ``rkmpc``'s ``untrusted="auto"``
+    tests (no threshold to tune). NaN with fewer than two folds.
+    """
+    psi, u, x_next = model.psi_train_, model.u_train_, model.x_next_train_
+    ids = model.trajectory_ids_
+    lifting = model.lifting_
+    N, n = psi.shape[1], model.C_.shape[0]
+    Z = np.hstack([psi, u])
+    C, E = model.C_, model.E_
+    scale = np.std(np.vstack([psi[:, :n], x_next]), axis=0)
+    scale = np.where(scale > 0, scale, 1.0)
+    num = den = 0.0
+    folds = _folds(ids, T)
+    if not folds:
+        return float("nan")
+    for mask in folds:
+        train = ~mask
+        Zt, Yt = Z[train], x_next[train]
+        G = Zt.T @ Zt + ridge * np.eye(Z.shape[1])
+        try:
+            Wt = np.linalg.solve(G, Zt.T @ Yt) if ridge > 0 else np.linalg.lstsq(Zt, Yt, rcond=None)[0]
+        except np.linalg.LinAlgError:
+            Wt = np.linalg.lstsq(Zt, Yt, rcond=None)[0]
+        A_data, B_data = Wt[:N].T, Wt[N:].T
+        A, B, _ = lifting.assemble(A_data, B_data)
+        rows = np.flatnonzero(mask)
+        runs = np.split(rows, np.flatnonzero((np.diff(rows) != 1) | (np.diff(ids[rows]) != 0)) + 1)
+        for run in runs:
+            one_step = x_next[run] - psi[run] @ A_data.T - u[run] @ B_data.T
+            for a in range(run.size):
+                idx = run[a:a + min(T, run.size - a)]
+                d = one_step[a - 1] if a > 0 else np.zeros(n)
+                with np.errstate(over="ignore", invalid="ignore"):
+                    xhat = predict_segment(A, B, E, C, psi[idx[0]], u[idx], d)
+                    e = (x_next[idx] - xhat) / scale
+                    p = (x_next[idx] - psi[idx[0], :n]) / scale
+                    num += float(np.sum(e * e))
+                den += float(np.sum(p * p))
+    if not np.isfinite(num):
+        return float("inf")
+    return float(np.sqrt(num / den)) if den > 0 else float("inf")

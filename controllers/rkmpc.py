@@ -76,10 +76,20 @@ What differs from RK-MPC as printed (``rkmpc-paper``), and why:
    along the constraint rows, updated online by adaptive conformal inference
    (:mod:`rkmpc_bench.controllers.conformal`, which states the guarantees and
    what they rest on): ``Gamma_{i,k} = c_hat sigma_{i,k}``, a QP. Steps whose
-   robust layer acted with it are ``certified``. ``untrusted="safe-default"``:
-   when an untightened layer answers and the one-step tube cannot keep its
-   next state in the safe set, the input set's centre is applied instead
-   (``fallback="safe-default"``).
+   robust layer acted with it are ``certified``.
+
+   **Never trust an untrusted model.** ``untrusted="auto"`` (default): at
+   fit, the model's held-out multi-step skill against persistence is measured
+   (:func:`~.conformal.prediction_skill`, ``RMS(model) / RMS(x_{t+k} = x_t)``
+   on refitted folds); a model whose ratio exceeds 1 predicts its own
+   held-out data worse than doing nothing, and then none of its layers acts:
+   every step applies the task's safe input, the input set's Chebyshev centre
+   (``fallback="safe-default"``, status ``untrusted_model``; hover on the
+   quadrotor). A trusted model behaves as ``"fallback"`` (the layers above).
+   ``untrusted="safe-default"`` adds a per-step test instead: when an
+   untightened layer answers and the one-step tube cannot keep its next state
+   in the safe set, the safe input is applied. The data-collection policy as
+   the safe default is not implemented.
 
 The training points of the surrogate are chosen per step as the pool points
 nearest (in ``[Psi; u]``) to the previous plan shifted by one step (to the
@@ -103,7 +113,7 @@ from rkmpc_bench.koopman import (RIDGE_GRID, LipschitzPool, amplifies, free_resp
 
 from .base import StepStats
 from .mpc import KoopmanMPC, assign, matrix_sqrt
-from .conformal import AdaptiveConformal, calibration_scores, conformal_quantile, response_shape
+from .conformal import AdaptiveConformal, calibration_scores, conformal_quantile, prediction_skill, response_shape
 from .tube import one_step_covered, opposite_row_pairs, tube_matrices
 
 __all__ = ["RobustKoopmanMPC", "FALLBACK_LAYERS", "FORMULATIONS", "TUBES", "LayerProblem"]
@@ -113,6 +123,9 @@ FALLBACK_LAYERS = ("", "soft-tube", "nominal", "soft")
 
 #: How the surrogate trajectory enters the problems (see ``RobustKoopmanMPC._surrogate``).
 FORMULATIONS = ("condensed", "sparse")
+
+#: When the model is not trusted (module docstring, item 8).
+UNTRUSTED = ("auto", "fallback", "safe-default")
 
 #: How ``L_eps`` of the Lipschitz tube is obtained (module docstring, item 3).
 LIPSCHITZ = ("lower", "scaled", "validated")
@@ -193,7 +206,7 @@ class RobustKoopmanMPC(KoopmanMPC):
                  fallback_layers=("nominal", "soft"), relative=(), fast: bool = True,
                  formulation: str = "condensed", qp_solver: str | None = "DAQP",
                  qp_solver_options: dict | None = None, tube: str = "lipschitz", alpha: float = 0.05,
-                 aci_gamma: float = 0.005, untrusted: str = "fallback"):
+                 aci_gamma: float = 0.005, untrusted: str = "auto"):
         super().__init__(d_x=d_x, d_u=d_u, ridge=ridge, history=history, horizon=horizon, Q=Q, R=R,
                          solver=solver, solver_options=solver_options, relative=relative, fast=fast)
         if lipschitz not in LIPSCHITZ:
@@ -233,8 +246,8 @@ class RobustKoopmanMPC(KoopmanMPC):
                 and np.isfinite(aci_gamma) and aci_gamma >= 0):
             raise ValueError(f"aci_gamma: expected a nonnegative step size, got {aci_gamma!r}")
         self.tube, self.alpha, self.aci_gamma = tube, float(alpha), float(aci_gamma)
-        if untrusted not in ("fallback", "safe-default"):
-            raise ValueError(f"untrusted: expected 'fallback' or 'safe-default', got {untrusted!r}")
+        if untrusted not in UNTRUSTED:
+            raise ValueError(f"untrusted: expected one of {list(UNTRUSTED)}, got {untrusted!r}")
         self.untrusted = untrusted
         self.online_ridge = online_ridge
         self.tube_penalty = float(slack_penalty if tube_penalty is None else tube_penalty)
@@ -262,6 +275,9 @@ class RobustKoopmanMPC(KoopmanMPC):
         self.terminal_set_ = None
         if self.terminal == "ellipsoid":
             self._fit_terminal(dataset)
+        # item 8: a model that predicts its own held-out data worse than persistence is trusted nowhere
+        self.prediction_skill_ = prediction_skill(m, self.ridge_, self.horizon)
+        self.model_trusted_ = not (self.prediction_skill_ > 1.0)
         if self.tube == "conformal":
             task = dataset.task
             rows = task.P @ m.C_
@@ -655,6 +671,14 @@ class RobustKoopmanMPC(KoopmanMPC):
         if self.psi_ is not None:
             self._observe(psi)
         conformal = self.tube == "conformal"
+        if self.untrusted == "auto" and not self.model_trusted_:
+            # item 8: the model fails the held-out skill test: no layer of it acts, the task's safe input does
+            if conformal:
+                self._start_segment(psi)
+            self._force_safe = True
+            self._prev = None
+            self._last_S = None
+            return None, StepStats(0.0, "untrusted_model", extra={"certified": False, "robust": False})
         if conformal:
             # the offset-free predictor of the calibration (conformal module): eps^sur = d_t at every step
             assign(self.eps_sur_, np.tile(self.offset_[:, None], (1, self.horizon)))
@@ -880,6 +904,8 @@ class RobustKoopmanMPC(KoopmanMPC):
             "ridge_final": float(getattr(self, "ridge_online_", self.ridge_)),
             "terminal_feasible": self.terminal_feasible_,
             "tube": self.tube,
+            "prediction_skill": float(getattr(self, "prediction_skill_", float("nan"))),
+            "model_trusted": bool(getattr(self, "model_trusted_", True)),
         })
         if self.tube == "conformal":
             aci = getattr(self, "aci_", None)

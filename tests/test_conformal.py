@@ -116,3 +116,33 @@ def test_certified_metrics_attribute_violations_to_the_step_that_chose_the_input
     m = certified_metrics(steps, 1e-6)
     # x_1 (violating) was chosen at t = 0 (certified); x_2 (violating) at t = 1 (uncertified)
     assert m == {"certified_rate": pytest.approx(2 / 3), "violations_certified": 1, "violations_uncertified": 1}
+
+
+def test_prediction_skill_trusts_the_duffing_model_and_not_the_tumbling_quadrotor_one(tmp_path):
+    """The held-out skill test of untrusted='auto': a model worse than persistence never acts."""
+    from rkmpc_bench.config import load_config
+    from rkmpc_bench.controllers.conformal import prediction_skill
+    from rkmpc_bench.data import collect
+    from rkmpc_bench.runner import make_env
+
+    exp = load_config("duffing_paper")
+    env = make_env(exp, exp.scenarios[0])
+    ds = collect(env, 5, 6, 0, reset_options=exp.scenarios[0].reset_options())
+    ctrl = make_controller("rkmpc", {"horizon": 10}).fit(ds)
+    assert ctrl.prediction_skill_ < 0.5 and ctrl.model_trusted_
+    env.close()
+
+    exp = load_config("quadrotor_waypoint")        # the paper's recipe: random commands tumble the drone
+    raw = {"name": "q", "env": {"id": exp.env.id}, "episode_steps": 15, "seeds": [0],
+           "data": {"trajectories": exp.data.trajectories, "steps": exp.data.steps,
+                    "action_scale": exp.data.action_scale},
+           "controller_defaults": {"d_x": 2, "d_u": 2, "horizon": 15},
+           "scenarios": [{"name": sc.name, "initial_state": sc.initial_state, "target": sc.target}
+                         for sc in exp.scenarios],
+           "controllers": [{"name": "rkmpc", "params": {"relative": ["x", "y", "z"]}}]}
+    res = run_experiment(parse_experiment(raw), output_dir=tmp_path, progress=False, certify=False)
+    ep = res.episodes.iloc[0]
+    assert ep["prediction_skill"] > 1 and not ep["model_trusted"]
+    acted = res.steps[res.steps["wall_time_s"].notna()]
+    assert (acted["fallback_kind"] == "safe-default").all() and (acted["status"] == "untrusted_model").all()
+    np.testing.assert_allclose(acted[["m1", "m2", "m3", "m4"]].to_numpy(float), 0.0)   # hover: the box's centre
