@@ -179,7 +179,7 @@ def run_experiment(exp: Experiment, output_dir: str | Path | None = None, progre
     Validates the whole experiment first (:func:`validate_experiment`), so a
     bad config fails before any work. Tables are written atomically.
 
-    With ``certify`` (the default), every scenario is first certified under
+    With ``certify`` (the default), every scenario is also certified under
     the env's true model (:func:`rkmpc_bench.certify.certify_experiment`,
     cached): ``scenarios.csv`` holds the least achievable worst violation
     ``v*`` and the oracle cost, and the episodes and the summary gain
