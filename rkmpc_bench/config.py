@@ -493,8 +493,31 @@ def validate_experiment(exp: Experiment) -> None:
         exp.cost.matrices(task)
     except ValueError as exc:
         raise ConfigError(str(exc)) from exc
+    _check_defaults_reach_a_controller(exp)
     for i, c in enumerate(exp.controllers):
         try:
             c.make().validate(task)
         except (TypeError, ValueError) as exc:
             raise ConfigError(f"controllers[{i}] ({c.label}): {exc}") from exc
+
+
+def _check_defaults_reach_a_controller(exp: Experiment) -> None:
+    """A ``controller_defaults`` key that no listed controller accepts is a misspelling: refuse it.
+
+    (``controller_defaults`` reach each controller only where its constructor
+    accepts them, so without this check ``horizn: 5`` would run silently with
+    the default horizon.)
+    """
+    from rkmpc_bench.controllers.registry import accepted_parameters, resolve_controller
+
+    defaults = exp.controllers[0].defaults if exp.controllers else {}
+    accepted: set[str] = set()
+    for c in exp.controllers:
+        try:
+            accepted.update(accepted_parameters(resolve_controller(c.name)))
+        except ValueError:
+            return  # an unknown controller is reported by the controller check that follows
+    unknown = sorted(k for k in defaults if k not in accepted)
+    if unknown:
+        raise ConfigError(f"controller_defaults: {unknown[0]!r} is accepted by none of the listed controllers "
+                          f"({', '.join(c.label for c in exp.controllers)}); accepted keys: {sorted(accepted)}")

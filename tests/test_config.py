@@ -107,3 +107,20 @@ def test_yaml_file_and_shipped_names(tmp_path):
         load_config(bad)
     with pytest.raises(ConfigError, match="no-such-config"):
         load_config("no-such-config")
+
+
+def test_a_misspelt_controller_default_fails_before_any_work(tiny_config):
+    tiny_config["controller_defaults"]["horizn"] = 5
+    with pytest.raises(ConfigError, match="controller_defaults: 'horizn'"):
+        validate_experiment(parse_experiment(tiny_config))
+
+
+def test_every_shipped_config_passes_the_defaults_check():
+    import yaml
+
+    from rkmpc_bench.config import shipped_configs
+
+    for name, path in shipped_configs().items():
+        raw = yaml.safe_load(path.read_text())
+        raw.pop("sweep", None)
+        validate_experiment(parse_experiment(raw, default_name=name))   # raises ConfigError on a stray default
