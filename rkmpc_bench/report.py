@@ -948,7 +948,28 @@ def _certificates_md(scen: pd.DataFrame) -> str:
     return _md_table(header, rows)
 
 
-def _safety_md(summary: pd.DataFrame) -> str:
+#: Rates over fewer plans than this are shown as their count, not as a rate.
+MIN_COUNT = 20
+
+#: A controller whose own problem was solved at less than this share of its steps is labelled by its fallback.
+MIN_SOLVED = 0.1
+
+_TUBE_RATE_KEYS = ("tube_valid_plans", "tube_valid_rate", "tube_worst_ratio_max")
+
+
+def _dominant_fallbacks(steps: pd.DataFrame) -> dict:
+    """``(controller, scenario) -> the fallback kind that acted most often`` (over steps with a fallback)."""
+    acted = _acted(steps)
+    if acted.empty or "fallback_kind" not in acted:
+        return {}
+    fb = acted[acted["fallback_kind"].fillna("").astype(str) != ""]
+    if fb.empty:
+        return {}
+    return {key: str(g["fallback_kind"].astype(str).value_counts().index[0])
+            for key, g in fb.groupby(["controller", "scenario"], sort=False)}
+
+
+def _safety_md(summary: pd.DataFrame, fallbacks: dict | None = None) -> str:
     cols = [c for c in SAFETY_COLUMNS
             if all(k in summary.columns for k in ((c[1],) if isinstance(c[1], str) else c[1]))]
     header = ["env", "controller", "scenario"] + [c[0] for c in cols]
@@ -957,10 +978,18 @@ def _safety_md(summary: pd.DataFrame) -> str:
         cells = [_md(r.get(k, "")) for k in _KEYS]
         if _truthy(r.get("privileged")):
             cells[1] += " (privileged: true model, not ranked)"
+        solved = 1.0 - float(r.get("infeasible_step_rate", 0.0) or 0.0)
+        if solved < MIN_SOLVED:
+            kind = (fallbacks or {}).get((r.get("controller"), r.get("scenario")), "its fallback")
+            cells[1] += f" (own problem solved at {100 * solved:.1f}% of steps: this is the behaviour of `{kind}`)"
         if _truthy(r.get("unavoidable")):
             cells[2] += " (unavoidable)"
+        plans = r.get("tube_checked_plans", np.nan)
+        few = pd.notna(plans) and 0 < float(plans) < MIN_COUNT
         for _, key, kind in cols:
-            if kind == "int":
+            if few and key in _TUBE_RATE_KEYS:
+                cells.append(f"n/a ({int(plans)} plans)")
+            elif kind == "int":
                 cells.append(_fmt_int(r[key]))
             elif kind == "ci":
                 cells.append(_fmt_rate_ci(*(r[k] for k in key)))
@@ -1073,18 +1102,19 @@ def write_report(results_dir) -> Path:
     if res.summary.empty:
         md += ["summary.csv has no rows.", ""]
     else:
-        md += [_safety_md(res.summary), "",
+        md += [_safety_md(res.summary, _dominant_fallbacks(res.steps)), "",
                "From summary.csv, one row per env x controller x scenario over the runs that did not fail. "
                "Violation run rate: fraction of runs with a violating step (max_i (P x_t - q)_i > violation_tol "
                "for some t >= 1); max violation: largest max(0, max_i (P x_t - q)_i) over runs; min margin: "
                "smallest -max_t max_i (P x_t - q)_i (negative = violated); reached-target rate: fraction of runs "
                "with ||x_T - target|| < reach_tol; infeasible / fallback step rate: fraction of steps whose main "
-               "problem was not solved / whose action came from a fallback. Tube validity (robust controllers, when "
+               "problem was not solved / whose action came from a fallback (a controller whose own problem was solved at "
+               "under 10% of its steps is labelled with the fallback that then acted). Tube validity (robust controllers, when "
                "the env has a true model): every checked plan's inputs are applied open loop to the true model "
                "from the true state, and each step k = 1..T is compared with the plan's back-offs row by row; "
                "`tube valid plans` is the share of plans inside at every k, `tube valid (plan, k)` the share of "
                "(plan, k) pairs inside, `worst deviation / back-off` the largest p_i'(x_k - xhat_k) / Gamma_ik "
-               "(above 1: the tube failed).", ""]
+               "(above 1: the tube failed); over fewer than 20 checked plans the count is shown instead.", ""]
 
     # -- figures per scenario
     md += ["## Figures", ""]

@@ -195,12 +195,15 @@ def check_safety_table(text: str, summary: pd.DataFrame) -> int:
     checked = 0
     for row, (_, s) in zip(rows, summary.iterrows()):
         # labels may carry "(privileged: ...)" / "(unavoidable)" annotations after the name
-        ctrl, scen = row["controller"].split(" (")[0], row["scenario"].split(" (")[0]
+        ctrl, scen = row["controller"].split(" (")[0], row["scenario"].split(" (")[0]   # annotations after the name
         assert (row["env"], ctrl, scen) == (s["env"], s["controller"], s["scenario"])
         for header, key, kind in report.SAFETY_COLUMNS:
             keys = (key,) if isinstance(key, str) else key
             if not all(k in summary.columns for k in keys):
                 assert header not in row
+                continue
+            if "plans)" in row[header]:      # a rate over fewer than 20 plans: its count instead
+                assert int(nums(row[header])[-1]) == int(s["tube_checked_plans"]) < report.MIN_COUNT
                 continue
             got = nums(row[header])
             assert len(got) == len(keys), (header, row[header])
