@@ -43,7 +43,11 @@ __all__ = [
 
 def weight_matrix(value, size: int, field_name: str) -> np.ndarray:
     """A symmetric positive semidefinite ``size x size`` weight from a scalar, a diagonal or a matrix."""
-    arr = np.asarray(value, dtype=float)
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{field_name}: expected a number, {size} diagonal entries or a {size}x{size} matrix, "
+                         f"got {value!r}") from None
     if arr.ndim == 0:
         W = float(arr) * np.eye(size)
     elif arr.ndim == 1 and arr.shape[0] == size:

@@ -489,16 +489,16 @@ def validate_experiment(exp: Experiment) -> None:
             make_controller(exp.data.policy["controller"], exp.data.policy.get("params") or {}).validate(task)
         except (TypeError, ValueError) as exc:
             raise ConfigError(f"data.policy: {exc}") from exc
-    try:
-        exp.cost.matrices(task)
-    except ValueError as exc:
-        raise ConfigError(str(exc)) from exc
     _check_defaults_reach_a_controller(exp)
     for i, c in enumerate(exp.controllers):
         try:
             c.make().validate(task)
         except (TypeError, ValueError) as exc:
             raise ConfigError(f"controllers[{i}] ({c.label}): {exc}") from exc
+    try:   # after the controllers: a bad controller_defaults Q or R is named there first
+        exp.cost.matrices(task)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from exc
 
 
 def _check_defaults_reach_a_controller(exp: Experiment) -> None:

@@ -124,3 +124,13 @@ def test_every_shipped_config_passes_the_defaults_check():
         raw = yaml.safe_load(path.read_text())
         raw.pop("sweep", None)
         validate_experiment(parse_experiment(raw, default_name=name))   # raises ConfigError on a stray default
+
+
+def test_a_weight_that_is_not_a_number_names_its_field(tiny_config):
+    tiny_config["controller_defaults"]["Q"] = "big"
+    with pytest.raises(ConfigError, match=r"controllers\[0\].*Q: expected a number"):
+        validate_experiment(parse_experiment(tiny_config))
+    tiny_config["controller_defaults"]["Q"] = [1.0, 1.0]
+    tiny_config["cost"] = {"R": [1.0, 2.0, 3.0]}
+    with pytest.raises(ConfigError, match="cost.R"):
+        validate_experiment(parse_experiment(tiny_config))
