@@ -146,7 +146,8 @@ def _folds(traj_ids: np.ndarray, T: int) -> list[np.ndarray]:
     return masks if len(masks) >= 2 else []
 
 
-def calibration_scores(model, P: np.ndarray, ridge: float, T: int, sigma: np.ndarray) -> np.ndarray:
+def calibration_scores(model, P: np.ndarray, ridge: float, T: int, sigma: np.ndarray, shape: str = "response",
+                       return_shape: bool = False):
     """Out-of-sample segment scores of the training data (cross-conformal, module docstring).
 
     Parameters
@@ -174,7 +175,7 @@ def calibration_scores(model, P: np.ndarray, ridge: float, T: int, sigma: np.nda
     N = psi.shape[1]
     Z = np.hstack([psi, u])
     C, E = model.C_, model.E_
-    scores = []
+    residuals = []
     for mask in _folds(ids, T):
         train = ~mask
         Zt, Yt = Z[train], x_next[train]
@@ -195,8 +196,51 @@ def calibration_scores(model, P: np.ndarray, ridge: float, T: int, sigma: np.nda
                 idx = run[a:a + K]
                 d = one_step[a - 1] if a > 0 else np.zeros(C.shape[0])        # offset known at that time
                 xhat = predict_segment(A, B, E, C, psi[idx[0]], u[idx], d)
-                scores.append(segment_score((x_next[idx] - xhat) @ P.T, sigma))
-    return np.asarray(scores, dtype=float)
+                residuals.append((x_next[idx] - xhat) @ P.T)
+    if shape == "empirical" and residuals:
+        sigma = empirical_shape(residuals, sigma)
+    scores = [segment_score(R, sigma) for R in residuals]
+    return (np.asarray(scores, dtype=float), sigma) if return_shape else np.asarray(scores, dtype=float)
+
+
+#: Fewest calibration residuals at a step ``k`` for its empirical scale (beyond: extrapolated).
+MIN_SHAPE_SAMPLES = 5
+
+
+def empirical_shape(residuals: list, sigma: np.ndarray, q: float = 0.9) -> np.ndarray:
+    """A shape from the residuals themselves: the ``q``-quantile of ``|r_{i,k}|`` per row and step.
+
+    Measured on the paper's Duffing data, the held-out residuals of the
+    offset-free predictor hardly grow with ``k`` (their 90% quantile is about
+    the same at ``k = 1`` and ``k = 6``), while the response shape ``sigma``
+    grows about linearly, so a tube scaled by ``sigma`` is set by its first
+    steps and is several times too wide at the last ones. This shape follows
+    the data where at least :data:`MIN_SHAPE_SAMPLES` residuals exist and,
+    beyond the calibrated length, grows from its last calibrated value as the
+    model's response does (``sigma[:, k] / sigma[:, K]``): no extrapolation
+    the data do not support is made flatter than the model's own. The shape is
+    estimated on the same folds as the scores (a mild reuse of the data that
+    split conformal, strictly, would forbid; said here and in the README).
+    """
+    T = sigma.shape[1]
+    n_rows = sigma.shape[0]
+    out = np.array(sigma, dtype=float)
+    K = 0
+    for k in range(T):
+        vals = [np.abs(R[k]) for R in residuals if R.shape[0] > k]
+        if len(vals) < MIN_SHAPE_SAMPLES:
+            break
+        out[:, k] = np.quantile(np.array(vals), q, axis=0)
+        K = k + 1
+    if K == 0:
+        return np.array(sigma, dtype=float)
+    if K < T:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            growth = np.where(sigma[:, K - 1:K] > 0, sigma[:, K:] / sigma[:, K - 1:K], 1.0)
+        out[:, K:] = out[:, K - 1:K] * growth
+    floor = 1e-6 * np.maximum(sigma, 1e-12)
+    out = np.maximum(np.maximum.accumulate(out, axis=1), floor)   # nondecreasing in k, never zero
+    return out.reshape(n_rows, T)
 
 
 def conformal_quantile(scores, alpha: float) -> float:

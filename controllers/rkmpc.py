@@ -206,7 +206,7 @@ class RobustKoopmanMPC(KoopmanMPC):
                  fallback_layers=("nominal", "soft"), relative=(), fast: bool = True,
                  formulation: str = "condensed", qp_solver: str | None = "DAQP",
                  qp_solver_options: dict | None = None, tube: str = "lipschitz", alpha: float = 0.05,
-                 aci_gamma: float = 0.005, untrusted: str = "auto"):
+                 aci_gamma: float = 0.005, untrusted: str = "auto", conformal_shape: str = "response"):
         super().__init__(d_x=d_x, d_u=d_u, ridge=ridge, history=history, horizon=horizon, Q=Q, R=R,
                          solver=solver, solver_options=solver_options, relative=relative, fast=fast)
         if lipschitz not in LIPSCHITZ:
@@ -246,6 +246,9 @@ class RobustKoopmanMPC(KoopmanMPC):
                 and np.isfinite(aci_gamma) and aci_gamma >= 0):
             raise ValueError(f"aci_gamma: expected a nonnegative step size, got {aci_gamma!r}")
         self.tube, self.alpha, self.aci_gamma = tube, float(alpha), float(aci_gamma)
+        if conformal_shape not in ("response", "empirical"):
+            raise ValueError(f"conformal_shape: expected 'response' or 'empirical', got {conformal_shape!r}")
+        self.conformal_shape = conformal_shape
         if untrusted not in UNTRUSTED:
             raise ValueError(f"untrusted: expected one of {list(UNTRUSTED)}, got {untrusted!r}")
         self.untrusted = untrusted
@@ -282,7 +285,8 @@ class RobustKoopmanMPC(KoopmanMPC):
             task = dataset.task
             rows = task.P @ m.C_
             sigma = response_shape(m.A_, m.E_, rows, self.horizon)
-            self.calibration_scores_ = calibration_scores(m, task.P, self.ridge_, self.horizon, sigma)
+            self.calibration_scores_, self.shape_ = calibration_scores(m, task.P, self.ridge_, self.horizon, sigma,
+                                                                      shape=self.conformal_shape, return_shape=True)
             self.calibration_threshold_ = conformal_quantile(self.calibration_scores_, self.alpha)
 
     def _fit_terminal(self, dataset) -> None:
@@ -492,7 +496,9 @@ class RobustKoopmanMPC(KoopmanMPC):
         task = self.task_
         rows = task.P @ self.model_.C_ if task.P.shape[0] else np.zeros((1, A.shape[0]))
         if self.tube == "conformal":
-            self.sigma_ = response_shape(A, self.model_.E_, rows, self.horizon)
+            # the response shape follows the refitted model; the empirical one is fixed at fit (conformal module)
+            self.sigma_ = (response_shape(A, self.model_.E_, rows, self.horizon) if self.conformal_shape == "response"
+                           else self.shape_)
             self._set_conformal_backoff()
         tm = tube_matrices(A, self.model_.E_, rows, self.L_, self.horizon)
         self.tube_ = tm

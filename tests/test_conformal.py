@@ -146,3 +146,18 @@ def test_prediction_skill_trusts_the_duffing_model_and_not_the_tumbling_quadroto
     acted = res.steps[res.steps["wall_time_s"].notna()]
     assert (acted["fallback_kind"] == "safe-default").all() and (acted["status"] == "untrusted_model").all()
     np.testing.assert_allclose(acted[["m1", "m2", "m3", "m4"]].to_numpy(float), 0.0)   # hover: the box's centre
+
+
+def test_empirical_shape_follows_the_residual_quantiles_and_extrapolates_with_the_response():
+    from rkmpc_bench.controllers.conformal import MIN_SHAPE_SAMPLES, empirical_shape
+
+    rng = np.random.default_rng(3)
+    sigma = np.tile(np.arange(1.0, 11.0), (2, 1))             # response shape growing linearly to k = 10
+    residuals = [rng.normal(0, 0.1, size=(6, 2)) for _ in range(40)]   # calibrated up to k = 6, flat in k
+    shape = empirical_shape(residuals, sigma)
+    q = np.quantile(np.abs(np.array([R for R in residuals])), 0.9, axis=0).T   # (rows, 6)
+    np.testing.assert_allclose(shape[:, :6], np.maximum.accumulate(q, axis=1))
+    np.testing.assert_allclose(shape[:, 6:], shape[:, 5:6] * sigma[:, 6:] / sigma[:, 5:6])
+    assert np.all(np.diff(shape, axis=1) >= 0)
+    few = [R[:2] for R in residuals[:MIN_SHAPE_SAMPLES - 1]]
+    np.testing.assert_array_equal(empirical_shape(few, sigma), sigma)   # too few residuals: the response shape
