@@ -234,12 +234,13 @@ def empirical_shape(residuals: list, sigma: np.ndarray, q: float = 0.9) -> np.nd
         K = k + 1
     if K == 0:
         return np.array(sigma, dtype=float)
+    out[:, :K] = np.maximum.accumulate(out[:, :K], axis=1)   # nondecreasing over the calibrated steps
     if K < T:
         with np.errstate(divide="ignore", invalid="ignore"):
             growth = np.where(sigma[:, K - 1:K] > 0, sigma[:, K:] / sigma[:, K - 1:K], 1.0)
         out[:, K:] = out[:, K - 1:K] * growth
     floor = 1e-6 * np.maximum(sigma, 1e-12)
-    out = np.maximum(np.maximum.accumulate(out, axis=1), floor)   # nondecreasing in k, never zero
+    out = np.maximum(out, floor)   # never zero
     return out.reshape(n_rows, T)
 
 
