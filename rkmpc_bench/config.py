@@ -504,6 +504,9 @@ def validate_experiment(exp: Experiment) -> None:
 def _check_defaults_reach_a_controller(exp: Experiment) -> None:
     """A ``controller_defaults`` key that no listed controller accepts is a misspelling: refuse it.
 
+    ``Q`` and ``R`` are always accepted: they also set the benchmark's tracking
+    cost (:class:`CostSpec`) when the config has no ``cost``.
+
     (``controller_defaults`` reach each controller only where its constructor
     accepts them, so without this check ``horizn: 5`` would run silently with
     the default horizon.)
@@ -511,7 +514,7 @@ def _check_defaults_reach_a_controller(exp: Experiment) -> None:
     from rkmpc_bench.controllers.registry import accepted_parameters, resolve_controller
 
     defaults = exp.controllers[0].defaults if exp.controllers else {}
-    accepted: set[str] = set()
+    accepted: set[str] = {"Q", "R"}   # they also define the benchmark's tracking cost (CostSpec)
     for c in exp.controllers:
         try:
             accepted.update(accepted_parameters(resolve_controller(c.name)))
@@ -519,5 +522,5 @@ def _check_defaults_reach_a_controller(exp: Experiment) -> None:
             return  # an unknown controller is reported by the controller check that follows
     unknown = sorted(k for k in defaults if k not in accepted)
     if unknown:
-        raise ConfigError(f"controller_defaults: {unknown[0]!r} is accepted by none of the listed controllers "
-                          f"({', '.join(c.label for c in exp.controllers)}); accepted keys: {sorted(accepted)}")
+        raise ConfigError(f"controller_defaults: no controller uses the default {unknown[0]!r} (none of "
+                          f"{', '.join(c.label for c in exp.controllers)} accepts it; accepted: {sorted(accepted)})")

@@ -111,7 +111,7 @@ def test_yaml_file_and_shipped_names(tmp_path):
 
 def test_a_misspelt_controller_default_fails_before_any_work(tiny_config):
     tiny_config["controller_defaults"]["horizn"] = 5
-    with pytest.raises(ConfigError, match="controller_defaults: 'horizn'"):
+    with pytest.raises(ConfigError, match="controller_defaults: no controller uses the default 'horizn'"):
         validate_experiment(parse_experiment(tiny_config))
 
 

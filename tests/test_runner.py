@@ -75,6 +75,7 @@ def test_same_config_same_tables(tiny_run, tmp_path):
 
 
 def test_exception_in_an_episode_is_recorded(tiny_config, tmp_path, monkeypatch):
+    tiny_config["controller_defaults"] = {"Q": [1.0, 1.0], "R": 0.01}   # the user controller takes no MPC settings
     mod = tmp_path / "user_ctrl.py"
     mod.write_text(textwrap.dedent('''
         import numpy as np

@@ -353,6 +353,7 @@ def test_a_worker_that_dies_is_recorded_as_lost_and_retried(tmp_path, monkeypatc
     monkeypatch.syspath_prepend(str(tmp_path))
     raw = config(**{"controllers.crasher.params.crash": [False, True]})
     raw["controllers"] = [{"name": "sweep_crasher:Crasher", "label": "crasher"}]
+    raw["controller_defaults"] = {}   # the crasher takes no MPC settings
     raw["scenarios"] = raw["scenarios"][:1]
     out = tmp_path / "out"
     res = run_sweep(copy.deepcopy(raw), output_dir=out, workers=2, progress=False)
@@ -374,6 +375,7 @@ def test_pool_workers_run_single_threaded_blas_and_the_caller_env_is_kept(tmp_pa
         monkeypatch.setenv(key, "3")
     raw = copy.deepcopy(BASE)
     raw["controllers"] = [{"name": "sweep_crasher:EnvProbe", "label": "probe"}]
+    raw["controller_defaults"] = {}   # the probe takes no MPC settings
     for workers, expected in ((1, "3"), (2, "1")):
         run_sweep(copy.deepcopy(raw), output_dir=tmp_path / f"w{workers}", workers=workers, progress=False)
         ep = pd.read_csv(tmp_path / f"w{workers}" / "episodes.csv", dtype=str)
