@@ -85,7 +85,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["response_shape", "segment_score", "calibration_scores", "conformal_quantile", "AdaptiveConformal"]
+__all__ = ["response_shape", "segment_score", "heldout_segments", "calibration_scores", "empirical_shape",
+           "conformal_quantile", "AdaptiveConformal", "prediction_skill"]
 
 #: At most this many calibration folds (refits) however many trajectories there are.
 MAX_FOLDS = 20
@@ -146,6 +147,44 @@ def _folds(traj_ids: np.ndarray, T: int) -> list[np.ndarray]:
     return masks if len(masks) >= 2 else []
 
 
+def heldout_segments(model, ridge: float, T: int):
+    """Yield ``(idx, xhat)`` for every held-out segment of the training data (the folds of :func:`_folds`).
+
+    For each fold the model is refitted without it (same ridge); every
+    transition of the fold starts a segment of ``K = min(T, steps left in the
+    fold)`` transitions (row indices ``idx`` of the model's training rows),
+    predicted by the fold's model with the offset-free predictor (the fold's
+    one-step residual of the previous transition as the disturbance, 0 at a
+    run's start): ``xhat`` has shape ``(K, n)`` and is compared with
+    ``model.x_next_train_[idx]``. Nothing is yielded with fewer than two folds.
+    """
+    psi, u, x_next = model.psi_train_, model.u_train_, model.x_next_train_
+    ids = model.trajectory_ids_
+    N = psi.shape[1]
+    Z = np.hstack([psi, u])
+    C, E = model.C_, model.E_
+    for mask in _folds(ids, T):
+        train = ~mask
+        Zt, Yt = Z[train], x_next[train]
+        G = Zt.T @ Zt + ridge * np.eye(Z.shape[1])
+        try:
+            Wt = np.linalg.solve(G, Zt.T @ Yt) if ridge > 0 else np.linalg.lstsq(Zt, Yt, rcond=None)[0]
+        except np.linalg.LinAlgError:
+            Wt = np.linalg.lstsq(Zt, Yt, rcond=None)[0]
+        A_data, B_data = Wt[:N].T, Wt[N:].T
+        A, B, _ = model.lifting_.assemble(A_data, B_data)
+        rows = np.flatnonzero(mask)
+        # contiguous runs of the fold within one trajectory
+        runs = np.split(rows, np.flatnonzero((np.diff(rows) != 1) | (np.diff(ids[rows]) != 0)) + 1)
+        for run in runs:
+            one_step = x_next[run] - psi[run] @ A_data.T - u[run] @ B_data.T   # residual of each transition
+            for a in range(run.size):
+                idx = run[a:a + min(T, run.size - a)]
+                d = one_step[a - 1] if a > 0 else np.zeros(C.shape[0])        # offset known at that time
+                with np.errstate(over="ignore", invalid="ignore"):
+                    yield idx, predict_segment(A, B, E, C, psi[idx[0]], u[idx], d)
+
+
 def calibration_scores(model, P: np.ndarray, ridge: float, T: int, sigma: np.ndarray, shape: str = "response",
                        return_shape: bool = False):
     """Out-of-sample segment scores of the training data (cross-conformal, module docstring).
@@ -169,34 +208,8 @@ def calibration_scores(model, P: np.ndarray, ridge: float, T: int, sigma: np.nda
         One score per training transition that starts a segment; empty with
         fewer than two folds.
     """
-    psi, u, x_next = model.psi_train_, model.u_train_, model.x_next_train_
-    ids = model.trajectory_ids_
-    lifting = model.lifting_
-    N = psi.shape[1]
-    Z = np.hstack([psi, u])
-    C, E = model.C_, model.E_
-    residuals = []
-    for mask in _folds(ids, T):
-        train = ~mask
-        Zt, Yt = Z[train], x_next[train]
-        G = Zt.T @ Zt + ridge * np.eye(Z.shape[1])
-        try:
-            Wt = np.linalg.solve(G, Zt.T @ Yt) if ridge > 0 else np.linalg.lstsq(Zt, Yt, rcond=None)[0]
-        except np.linalg.LinAlgError:
-            Wt = np.linalg.lstsq(Zt, Yt, rcond=None)[0]
-        A_data, B_data = Wt[:N].T, Wt[N:].T
-        A, B, _ = lifting.assemble(A_data, B_data)
-        rows = np.flatnonzero(mask)
-        # contiguous runs of the fold within one trajectory
-        runs = np.split(rows, np.flatnonzero((np.diff(rows) != 1) | (np.diff(ids[rows]) != 0)) + 1)
-        for run in runs:
-            one_step = x_next[run] - psi[run] @ A_data.T - u[run] @ B_data.T   # residual of each transition
-            for a in range(run.size):
-                K = min(T, run.size - a)
-                idx = run[a:a + K]
-                d = one_step[a - 1] if a > 0 else np.zeros(C.shape[0])        # offset known at that time
-                xhat = predict_segment(A, B, E, C, psi[idx[0]], u[idx], d)
-                residuals.append((x_next[idx] - xhat) @ P.T)
+    x_next = model.x_next_train_
+    residuals = [(x_next[idx] - xhat) @ P.T for idx, xhat in heldout_segments(model, ridge, T)]
     if shape == "empirical" and residuals:
         sigma = empirical_shape(residuals, sigma)
     scores = [segment_score(R, sigma) for R in residuals]
@@ -330,41 +343,21 @@ def prediction_skill(model, ridge: float, T: int) -> float:
     to be trusted anywhere, which is what ``rkmpc``'s ``untrusted="auto"``
     tests (no threshold to tune). NaN with fewer than two folds.
     """
-    psi, u, x_next = model.psi_train_, model.u_train_, model.x_next_train_
-    ids = model.trajectory_ids_
-    lifting = model.lifting_
-    N, n = psi.shape[1], model.C_.shape[0]
-    Z = np.hstack([psi, u])
-    C, E = model.C_, model.E_
+    psi, x_next = model.psi_train_, model.x_next_train_
+    n = model.C_.shape[0]
     scale = np.std(np.vstack([psi[:, :n], x_next]), axis=0)
     scale = np.where(scale > 0, scale, 1.0)
     num = den = 0.0
-    folds = _folds(ids, T)
-    if not folds:
+    seen = False
+    for idx, xhat in heldout_segments(model, ridge, T):
+        seen = True
+        with np.errstate(over="ignore", invalid="ignore"):
+            e = (x_next[idx] - xhat) / scale
+            num += float(np.sum(e * e))
+        p = (x_next[idx] - psi[idx[0], :n]) / scale
+        den += float(np.sum(p * p))
+    if not seen:
         return float("nan")
-    for mask in folds:
-        train = ~mask
-        Zt, Yt = Z[train], x_next[train]
-        G = Zt.T @ Zt + ridge * np.eye(Z.shape[1])
-        try:
-            Wt = np.linalg.solve(G, Zt.T @ Yt) if ridge > 0 else np.linalg.lstsq(Zt, Yt, rcond=None)[0]
-        except np.linalg.LinAlgError:
-            Wt = np.linalg.lstsq(Zt, Yt, rcond=None)[0]
-        A_data, B_data = Wt[:N].T, Wt[N:].T
-        A, B, _ = lifting.assemble(A_data, B_data)
-        rows = np.flatnonzero(mask)
-        runs = np.split(rows, np.flatnonzero((np.diff(rows) != 1) | (np.diff(ids[rows]) != 0)) + 1)
-        for run in runs:
-            one_step = x_next[run] - psi[run] @ A_data.T - u[run] @ B_data.T
-            for a in range(run.size):
-                idx = run[a:a + min(T, run.size - a)]
-                d = one_step[a - 1] if a > 0 else np.zeros(n)
-                with np.errstate(over="ignore", invalid="ignore"):
-                    xhat = predict_segment(A, B, E, C, psi[idx[0]], u[idx], d)
-                    e = (x_next[idx] - xhat) / scale
-                    p = (x_next[idx] - psi[idx[0], :n]) / scale
-                    num += float(np.sum(e * e))
-                den += float(np.sum(p * p))
     if not np.isfinite(num):
         return float("inf")
     return float(np.sqrt(num / den)) if den > 0 else float("inf")
