@@ -215,6 +215,7 @@ class Experiment:
     output: str | None = None
     cost: CostSpec = CostSpec()
     tube_check_every: int = 1
+    description: str = ""
 
     def to_dict(self) -> dict:
         """The resolved config as plain data (what ``config.yaml`` of a results folder holds)."""
@@ -395,6 +396,9 @@ def parse_experiment(raw: dict, default_name: str = "experiment") -> Experiment:
     output = raw.get("output")
     if output is not None and not isinstance(output, str):
         raise ConfigError(f"output: expected a path string, got {output!r}")
+    description = raw.get("description", "")
+    if not isinstance(description, str):
+        raise ConfigError(f"description: expected a string, got {description!r}")
     cost_raw = raw.get("cost") or {}
     _check_keys(cost_raw, {"Q", "R"}, "cost")
     cost = CostSpec(Q=copy.deepcopy(cost_raw.get("Q", defaults.get("Q", 1.0))),
@@ -414,6 +418,7 @@ def parse_experiment(raw: dict, default_name: str = "experiment") -> Experiment:
         output=output,
         cost=cost,
         tube_check_every=_pos_int(raw.get("tube_check_every", 1), "tube_check_every", minimum=0),
+        description=description,
     )
 
 

@@ -410,7 +410,7 @@ class _Task:
 
 def _point_key(exp: Experiment) -> str:
     d = exp.to_dict()
-    for key in ("name", "output", "seeds", "scenarios"):
+    for key in ("name", "output", "seeds", "scenarios", "description"):   # prose does not change a result
         d.pop(key, None)
     return _canonical_json(d)
 

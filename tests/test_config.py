@@ -134,3 +134,12 @@ def test_a_weight_that_is_not_a_number_names_its_field(tiny_config):
     tiny_config["cost"] = {"R": [1.0, 2.0, 3.0]}
     with pytest.raises(ConfigError, match="cost.R"):
         validate_experiment(parse_experiment(tiny_config))
+
+
+def test_description_is_kept_in_the_resolved_config(tiny_config):
+    tiny_config["description"] = "what this run is for"
+    exp = parse_experiment(tiny_config)
+    assert exp.to_dict()["description"] == "what this run is for"
+    tiny_config["description"] = 3
+    with pytest.raises(ConfigError, match="description"):
+        parse_experiment(tiny_config)
