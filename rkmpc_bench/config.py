@@ -457,9 +457,18 @@ def validate_experiment(exp: Experiment) -> None:
 
     import rkmpc_bench  # noqa: F401  (registers the envs)
 
-    if exp.env.id not in gym.registry:
+    # gymnasium's "module:EnvId" form: import the module (which registers the env), then look the id up
+    module, env_name = (None, exp.env.id) if ":" not in exp.env.id else exp.env.id.split(":", 1)
+    if module is not None:
+        try:
+            importlib.import_module(module)
+        except Exception as exc:
+            raise ConfigError(f"env.id: cannot import module {module!r} of {exp.env.id!r}: "
+                              f"{type(exc).__name__}: {exc}") from exc
+    if env_name not in gym.registry:
         known = sorted(k for k in gym.registry if k.startswith("rkmpc_bench/"))
-        raise ConfigError(f"env.id: unknown env {exp.env.id!r}; registered by this suite: {known}")
+        where = f"module {module!r} registers no env {env_name!r}" if module else f"unknown env {env_name!r}"
+        raise ConfigError(f"env.id: {where}; registered by this suite: {known} (a module of yours: 'module:EnvId')")
     try:
         env = gym.make(exp.env.id, **exp.env.kwargs)
     except (TypeError, ValueError) as exc:
