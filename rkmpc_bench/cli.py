@@ -7,16 +7,17 @@ embedded paper experiment (``duffing_paper``).
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
-
-import pandas as pd
 
 #: What ``rkmpc-bench run`` runs with no config: the paper's experiments, into results/paper/<name>/.
 PAPER_SUITE = ("duffing_paper", "quadrotor_waypoint")
 PAPER_OUTPUT = "results/paper"
 
 
-def _print_summary(summary: pd.DataFrame, out_dir) -> None:
+def _print_summary(summary, out_dir) -> None:
+    import pandas as pd
+
     if summary.empty:
         print("no episodes were run")
         return
@@ -96,6 +97,8 @@ def cmd_certify(args) -> int:
     """``rkmpc-bench certify CONFIG``: what each scenario allows under the true model (scenarios.csv)."""
     from pathlib import Path
 
+    import pandas as pd
+
     from .certify import certify_experiment, write_scenarios
     from .config import ConfigError, load_config
 
@@ -131,7 +134,22 @@ def cmd_certify(args) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
+#: Subcommands whose machinery is imported only when they run: name -> (module with ``add_cli``, one-line help).
+#: ``--help``, ``list`` and usage errors then answer without CVXPY, the solvers, matplotlib or the sweep engine.
+LAZY_COMMANDS = {
+    "report": ("rkmpc_bench.report", "write report.md and figures/ of a results folder"),
+    "compare": ("rkmpc_bench.report", "join the summary.csv of several results folders into one CSV"),
+    "bench": ("rkmpc_bench.bench", "per-step compute time of every controller vs a rebuild-each-step baseline"),
+    "sweep": ("rkmpc_bench.sweep", "run a parameter sweep (points x seeds x scenarios), resumable, in parallel"),
+}
+
+
+def build_parser(argv=None) -> argparse.ArgumentParser:
+    """The CLI's parser. With ``argv``, only the subcommand it names loads its module's options (the
+    others are listed by name and help); without, every subcommand is built in full."""
+    command = None
+    if argv is not None:
+        command = next((a for a in argv if not a.startswith("-")), "")
     parser = argparse.ArgumentParser(prog="rkmpc-bench", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
     p_run = sub.add_parser("run", help="run an experiment config (default: the paper's experiments into results/paper/)")
@@ -158,19 +176,19 @@ def build_parser() -> argparse.ArgumentParser:
                         help="shooting nodes at every integration substep or at control steps (default: auto)")
     p_cert.add_argument("--no-progress", action="store_true", help="no progress bar")
     p_cert.set_defaults(func=cmd_certify)
-    from .report import add_cli as add_report_cli
-    from .sweep import add_cli as add_sweep_cli
-
-    add_report_cli(sub)
-    from .bench import add_cli as add_bench_cli
-
-    add_bench_cli(sub)
-    add_sweep_cli(sub)
+    for name, (module, help_text) in LAZY_COMMANDS.items():
+        if name in sub.choices:
+            continue    # added with its module's sibling (report adds compare too)
+        if command is None or name == command:
+            importlib.import_module(module).add_cli(sub)
+        else:
+            sub.add_parser(name, help=help_text)
     return parser
 
 
 def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = build_parser(argv).parse_args(argv)
     return args.func(args)
 
 

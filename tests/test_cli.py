@@ -1,0 +1,34 @@
+"""The CLI answers --help, list and usage errors without importing the heavy machinery."""
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from rkmpc_bench.cli import LAZY_COMMANDS, build_parser
+
+HEAVY = ("cvxpy", "matplotlib", "casadi", "rkmpc_bench.sweep", "rkmpc_bench.bench", "rkmpc_bench.report",
+         "rkmpc_bench.controllers.rkmpc")
+
+
+@pytest.mark.parametrize("argv", [["--help"], ["list"], ["bogus"], ["report"]])
+def test_light_commands_import_no_heavy_module(argv):
+    code = ("import sys\nfrom rkmpc_bench.cli import main\n"
+            f"try:\n    main({argv!r})\nexcept SystemExit:\n    pass\n"
+            "print(sorted(m for m in " + repr(HEAVY) + " if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    loaded = set(eval(out.stdout.strip().splitlines()[-1]))
+    if argv == ["report"]:   # a lazy command loads its own module (and what it imports), nothing else
+        assert "rkmpc_bench.report" in loaded and loaded <= {"rkmpc_bench.report", "matplotlib"}, loaded
+    else:
+        assert loaded == set(), (argv, loaded)
+
+
+def test_help_lists_every_subcommand_and_the_full_parser_still_builds():
+    text = build_parser([]).format_help()
+    for name in ("run", "list", "certify", *LAZY_COMMANDS):
+        assert name in text
+    full = build_parser()          # every subcommand in full (as before)
+    args = full.parse_args(["sweep", "duffing_seeds", "--workers", "2"])
+    assert args.workers == 2 and args.command == "sweep"
