@@ -32,3 +32,20 @@ def test_help_lists_every_subcommand_and_the_full_parser_still_builds():
     full = build_parser()          # every subcommand in full (as before)
     args = full.parse_args(["sweep", "duffing_seeds", "--workers", "2"])
     assert args.workers == 2 and args.command == "sweep"
+
+
+def test_the_public_api_is_one_import_away_and_lazy():
+    import rkmpc_bench
+    from rkmpc_bench.controllers.base import Controller, StepStats
+    from rkmpc_bench.runner import make_env, run_experiment
+    from rkmpc_bench.wrappers import TaskWrapper
+
+    assert rkmpc_bench.Controller is Controller and rkmpc_bench.StepStats is StepStats
+    assert rkmpc_bench.run_experiment is run_experiment and rkmpc_bench.make_env is make_env
+    assert rkmpc_bench.TaskWrapper is TaskWrapper
+    assert set(rkmpc_bench.__all__) <= set(dir(rkmpc_bench))
+    with pytest.raises(AttributeError, match="no attribute 'nope'"):
+        rkmpc_bench.nope
+    code = "import sys, rkmpc_bench; print('rkmpc_bench.runner' in sys.modules, 'cvxpy' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.stdout.split() == ["False", "False"]
