@@ -499,7 +499,13 @@ class RobustKoopmanMPC(KoopmanMPC):
             # the response shape follows the refitted model; the empirical one is fixed at fit (conformal module)
             self.sigma_ = (response_shape(A, self.model_.E_, rows, self.horizon) if self.conformal_shape == "response"
                            else self.shape_)
-            self._set_conformal_backoff()
+            self._set_conformal_backoff()   # no layer holds the Lipschitz tube: its coefficients are not needed
+        else:
+            self._refresh_lipschitz_tube(A, rows)
+        self._update_steady_state()
+
+    def _refresh_lipschitz_tube(self, A, rows) -> None:
+        """The Lipschitz tube's coefficients ``W`` (and the terminal gains) for the current model and ``L``."""
         tm = tube_matrices(A, self.model_.E_, rows, self.L_, self.horizon)
         self.tube_ = tm
         self._W_value = tm.W_stacked()  # computed once per model/L change
@@ -515,7 +521,6 @@ class RobustKoopmanMPC(KoopmanMPC):
             gains = np.array([np.linalg.norm(Ph @ Ak[T - 1 - j], 2) for j in range(T)])
             self._Wterm_value = np.clip(gains @ tm.M, 0.0, None)
             assign(self.Wterm_, self._Wterm_value)
-        self._update_steady_state()
 
     def _set_conformal_backoff(self) -> None:
         """``Gamma = c_hat sigma`` from the current threshold and shape (capped finite for the solver)."""
@@ -869,16 +874,12 @@ class RobustKoopmanMPC(KoopmanMPC):
         if self.tube == "conformal":
             # constant back-offs: Gamma_i + Gamma_k > q_i + q_k at some step proves the robust layer infeasible
             g = self._gamma_value
-            excess = g[self._pairs[0]] + g[self._pairs[1]] > self._pairs[2][:, None] * (1 + 1e-9) + 1e-9   # (pairs, T)
-            out = set()
-            if np.any(excess):
-                out.add("")
-                if np.any(excess[:, 0]):
-                    out.add("soft-tube")
-            return out
-        d0 = psi - self.psi_tr_.value[:, 0]
-        s0 = float(self._distance_bound(d0[:, None], np.zeros((self.u_tr_.shape[0], 1)))[0])
-        excess = self._pair_W0 * s0 > self._pairs[2] * (1 + 1e-9) + 1e-9     # (T, pairs)
+            pair_sum = (g[self._pairs[0]] + g[self._pairs[1]]).T                  # (T, pairs)
+        else:
+            d0 = psi - self.psi_tr_.value[:, 0]
+            s0 = float(self._distance_bound(d0[:, None], np.zeros((self.u_tr_.shape[0], 1)))[0])
+            pair_sum = self._pair_W0 * s0                                         # (T, pairs)
+        excess = pair_sum > self._pairs[2] * (1 + 1e-9) + 1e-9
         out = set()
         if np.any(excess):
             out.add("")
