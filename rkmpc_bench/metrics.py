@@ -147,9 +147,12 @@ def apply_certificates(episodes: pd.DataFrame, scenarios: pd.DataFrame) -> pd.Da
     """
     out = episodes.copy()
     nan = float("nan")
-    cert = {} if scenarios is None or not len(scenarios) else scenarios.set_index("scenario")
-    vstar = out["scenario"].map(lambda s: cert["min_violation"].get(s, nan) if len(cert) else nan).astype(float)
-    jstar = out["scenario"].map(lambda s: cert["oracle_cost"].get(s, nan) if len(cert) else nan).astype(float)
+    if scenarios is None or not len(scenarios):
+        vstar = jstar = pd.Series(nan, index=out.index)
+    else:
+        cert = scenarios.drop_duplicates("scenario").set_index("scenario")
+        vstar = out["scenario"].map(pd.to_numeric(cert["min_violation"], errors="coerce")).astype(float)
+        jstar = out["scenario"].map(pd.to_numeric(cert["oracle_cost"], errors="coerce")).astype(float)
     mv = pd.to_numeric(out["max_violation"], errors="coerce")
     out["excess_violation"] = np.where(vstar.notna(), np.maximum(0.0, mv - np.maximum(vstar, 0.0)), nan)
     cost = pd.to_numeric(out.get("tracking_cost", pd.Series(nan, index=out.index)), errors="coerce")
@@ -169,6 +172,13 @@ def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float,
     centre = (p + z * z / (2 * n)) / denom
     half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
     return float(max(0.0, centre - half)), float(min(1.0, centre + half))
+
+
+def _weighted_mean(values, weights) -> float:
+    """Mean of the non-NaN ``values`` weighted by ``weights`` (NaN when no weight is left)."""
+    v = pd.to_numeric(values, errors="coerce")
+    w = pd.to_numeric(weights, errors="coerce").fillna(0)[v.notna()]
+    return float((v[v.notna()] * w).sum() / w.sum()) if w.sum() > 0 else float("nan")
 
 
 def summarize(episodes: pd.DataFrame) -> pd.DataFrame:
@@ -214,9 +224,7 @@ def summarize(episodes: pd.DataFrame) -> pd.DataFrame:
             "solver_time_mean_s": float(ok["solver_time_mean_s"].mean()),
         })
         if "certified_rate" in ok:
-            rate = pd.to_numeric(ok["certified_rate"], errors="coerce")
-            w = ok["steps"][rate.notna()]
-            row["certified_rate"] = float((rate[rate.notna()] * w).sum() / w.sum()) if w.sum() > 0 else float("nan")
+            row["certified_rate"] = _weighted_mean(ok["certified_rate"], ok["steps"])
             row["violations_certified"] = int(ok["violations_certified"].sum())
             row["violations_uncertified"] = int(ok["violations_uncertified"].sum())
         if "tracking_cost" in ok:
@@ -227,22 +235,18 @@ def summarize(episodes: pd.DataFrame) -> pd.DataFrame:
             plans = pd.to_numeric(ok["tube_checked_plans"], errors="coerce").fillna(0)
             row["tube_checked_plans"] = int(plans.sum())
             for col in ("tube_valid_rate", "tube_valid_plans"):
-                vals = pd.to_numeric(ok[col], errors="coerce")
-                w = plans[vals.notna()]
-                row[col] = float((vals[vals.notna()] * w).sum() / w.sum()) if w.sum() > 0 else float("nan")
+                row[col] = _weighted_mean(ok[col], plans)   # pooled over the runs' checked plans
             ratio = pd.to_numeric(ok["tube_worst_ratio"], errors="coerce")
             row["tube_worst_ratio_max"] = float(ratio.max()) if ratio.notna().any() else float("nan")
         if "scenario_min_violation" in ok and len(ok):
             row["scenario_min_violation"] = float(pd.to_numeric(ok["scenario_min_violation"], errors="coerce").iloc[0])
             una = ok["unavoidable"].iloc[0]
             row["unavoidable"] = None if una is None or (isinstance(una, float) and np.isnan(una)) else bool(una)
-        for col in ("excess_violation", "cost_regret"):
-            if col in ok:
-                vals = pd.to_numeric(ok[col], errors="coerce")
-                row[f"{col}_max" if col == "excess_violation" else f"{col}_median"] = (
-                    float(vals.max() if col == "excess_violation" else vals.median()) if vals.notna().any()
-                    else float("nan"))
-                row[f"{col}_mean"] = float(vals.mean()) if vals.notna().any() else float("nan")
+        if "excess_violation" in ok:
+            excess = pd.to_numeric(ok["excess_violation"], errors="coerce")
+            row["excess_violation_max"], row["excess_violation_mean"] = float(excess.max()), float(excess.mean())
+            regret = pd.to_numeric(ok["cost_regret"], errors="coerce")
+            row["cost_regret_median"], row["cost_regret_mean"] = float(regret.median()), float(regret.mean())
         if "coverage" in ok:
             cov = pd.to_numeric(ok["coverage"], errors="coerce")
             row["coverage_mean"] = float(cov.mean()) if cov.notna().any() else float("nan")

@@ -899,8 +899,7 @@ def _certified(sweep: Sweep, episodes: pd.DataFrame, out: Path) -> pd.DataFrame:
             continue
         scen = certify_scenarios(p.experiment)
         parts.append(apply_certificates(episodes[mask], scen))
-        frames.append(pd.concat([pd.DataFrame({"point_id": [p.point_id] * len(scen)}), scen.reset_index(drop=True)],
-                                axis=1))
+        frames.append(scen.assign(point_id=p.point_id)[["point_id", *scen.columns]])
     write_scenarios(pd.concat(frames, ignore_index=True), out)
     return pd.concat(parts, ignore_index=True) if parts else episodes
 
