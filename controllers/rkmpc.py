@@ -406,6 +406,7 @@ class RobustKoopmanMPC(KoopmanMPC):
 
     def _build(self, task) -> None:
         """Build one problem per layer (item 7), once, sharing every ``Parameter``."""
+        self._layer_consts = {}   # constant blocks of the numeric data (_const), for this task and fit
         m = self.model_
         N, n_in = m.B_.shape
         n, T = m.C_.shape[0], self.horizon
@@ -1209,6 +1210,17 @@ class RobustKoopmanMPC(KoopmanMPC):
         slack = float(sum(np.sum(x[i:j]) for name, (i, j) in layout.items() if name in ("sig", "nu", "sig_T")))
         return U, float(res.objective), slack
 
+    def _const(self, name: str, make):
+        """A constant block of the numeric problem data (task and horizon only), made once per build.
+
+        Read-only: callers copy it into their own arrays (``G[:, :k] = ...``)
+        or use it as an operand, never write into it.
+        """
+        cache = self._layer_consts
+        if name not in cache:
+            cache[name] = make()
+        return cache[name]
+
     def layer_data(self, layer: str):
         """The problem of ``layer`` (that of :meth:`_layer_problem`, condensed) as numeric data, from numpy.
 
@@ -1263,7 +1275,8 @@ class RobustKoopmanMPC(KoopmanMPC):
             add("s", T)
         k = N + n_in
         # [S_j; u_j] = Mz_j u + [free_j; 0], j = 0..T-1
-        Mz = np.concatenate([pred[:T * N].reshape(T, N, nu_), np.eye(nu_).reshape(T, n_in, nu_)], axis=1)
+        Mz = np.concatenate([pred[:T * N].reshape(T, N, nu_), self._const("eye_u", lambda: np.eye(nu_).reshape(T, n_in, nu_))],
+                            axis=1)
         cz = np.concatenate([free[:T * N].reshape(T, N), np.zeros((T, n_in))], axis=1)
         if tube:
             for name, size, sign in self._numeric_distance_vars(k):
@@ -1286,13 +1299,13 @@ class RobustKoopmanMPC(KoopmanMPC):
 
         # (6d): H u_t <= g
         G = rows(Hin.shape[0] * T)
-        G[:, :nu_] = np.kron(np.eye(T), Hin)
-        h_rows.append(np.tile(g, T))
+        G[:, :nu_] = self._const("H_blk", lambda: np.kron(np.eye(T), Hin))
+        h_rows.append(self._const("g_T", lambda: np.tile(g, T)))
         if n_s:
             PC = P @ m.C_
             Xu = np.matmul(PC, pred[N:].reshape(T, N, nu_)).reshape(n_s * T, nu_)   # vec_F(X) = Xu u + Xc
             Xc = (PC @ free[N:].reshape(T, N).T).ravel(order="F")
-            qT = np.tile(q, T)
+            qT = self._const("q_T", lambda: np.tile(q, T))
             gam_c = np.zeros(n_s * T)
             W = None
             if conformal:
@@ -1326,7 +1339,7 @@ class RobustKoopmanMPC(KoopmanMPC):
             inv = 1.0 / self.scale_
             D = (Mz * inv[None, :, None]).reshape(k * T, nu_)
             d = ((cz - self.z_prev_.value[None, :]) * inv[None, :]).ravel()
-            K = np.kron(np.eye(T), np.ones((k, 1)))
+            K = self._const("ones_blk", lambda: np.kron(np.eye(T), np.ones((k, 1))))
             i, j = layout["s"]
             for sgn in (1.0, -1.0):
                 G = rows(k * T)

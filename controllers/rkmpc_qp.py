@@ -216,7 +216,7 @@ class QPRobustKoopmanMPC(RobustKoopmanMPC):
             out.append((G, np.zeros(T)))
             return out, []
         it = layout["t"][0]
-        K = np.kron(np.eye(T), np.ones((k, 1)))
+        K = self._const("ones_blk", lambda: np.kron(np.eye(T), np.ones((k, 1))))
         for sgn in (1.0, -1.0):                                    # +-d_ij <= t_j
             G = np.zeros((k * T, n))
             G[:, :nu_] = sgn * D

@@ -459,6 +459,18 @@ class ClarabelSolver(Solver):
 class ECOSSolver(Solver):
     """ECOS through ``ecos.solve`` (module docstring); a quadratic objective enters as an epigraph cone."""
 
+    _factor_of = None   # (P's bytes, F) of the last factorisation: the Hessian is often the same step after step
+
+    def _factor(self, P) -> np.ndarray:
+        """``F`` with ``F' F = P`` (P symmetric PSD) from its eigendecomposition, kept while ``P`` is unchanged."""
+        P = np.ascontiguousarray(P, dtype=float)
+        key = (P.shape, P.tobytes())
+        if self._factor_of is None or self._factor_of[0] != key:
+            w, V = np.linalg.eigh(0.5 * (P + P.T))
+            keep = w > 1e-14 * max(1.0, float(np.max(np.abs(w))))
+            self._factor_of = (key, (V[:, keep] * np.sqrt(w[keep])).T)   # F' F = P (up to round-off)
+        return self._factor_of[1]
+
     def _solve(self, data) -> SolveResult:
         import ecos
 
@@ -485,9 +497,7 @@ class ECOSSolver(Solver):
         h_blocks = [b[lin]] + [b[r] for r in socs]
         q_dims = [len(r) for r in socs]
         if quad:
-            w, V = np.linalg.eigh(0.5 * (cd.P + cd.P.T))
-            keep = w > 1e-14 * max(1.0, float(np.max(np.abs(w))))
-            F = (V[:, keep] * np.sqrt(w[keep])).T                   # F' F = P (up to round-off)
+            F = self._factor(cd.P)
             k = F.shape[0]
             # 1/2 ||F x||^2 <= t  <=>  ||(t - 1/2, F x)|| <= t + 1/2  ((t + 1/2)^2 - (t - 1/2)^2 = 2 t);
             # ECOS: h - G z in SOC, so h - G z = (t + 1/2, t - 1/2, F x)
