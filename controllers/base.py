@@ -7,7 +7,21 @@ Every controller is data-driven and model-agnostic about the env:
 * ``reset(obs, task)`` starts an episode from the first observation and the
   env's declared :class:`rkmpc_bench.task.Task` (constraints, input set,
   target, sampling time);
-* ``act(obs)`` returns the action for the current observation.
+* ``act(obs)`` returns the action for the current observation;
+* ``observe(obs)`` (optional) learns from the transition that has just
+  ended at ``obs``, after ``env.step`` and before the next ``act(obs)``.
+
+The split is real-time MPC's: ``act`` is the *latency* (measurement to
+input: lifting, problem data, solve) and ``observe`` the *update* (online
+refit, error pool, tube or calibration), timed apart by the runner
+(:func:`timed_act`, :func:`timed_observe`). A controller that learns
+online must give the same input whether or not ``observe`` was called:
+``act(obs)`` on an observation that was not observed does the update
+itself first (and reports its time in ``StepStats.update_time_s``), so a
+loop that only calls ``act`` still works. In a loop that learns before it
+acts, as the runner's, both have to finish between one measurement and the
+next input; the runner's ``deadline_miss_rate`` counts their sum against
+the task's sampling time.
 
 After every ``act`` the controller's :attr:`Controller.last_stats` holds a
 :class:`StepStats` (solver time, status, objective, fallback). The wall time
@@ -27,7 +41,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["Controller", "StepStats", "SOLVED_STATUSES", "UNREPORTED", "timed_act", "reported_stats"]
+__all__ = ["Controller", "StepStats", "SOLVED_STATUSES", "UNREPORTED", "timed_act", "timed_observe",
+           "reported_stats"]
 
 #: The status of a step whose ``act`` did not set :attr:`Controller.last_stats`.
 UNREPORTED = "unreported"
@@ -67,11 +82,11 @@ class StepStats:
         these inputs from the true state and compares step ``k`` with the
         back-offs (tube validity, :mod:`rkmpc_bench.tube_check`).
     update_time_s : float
-        Time spent learning from the transition that led to this step
-        before planning it (online refit, error pool, tube or calibration
-        update), in seconds; 0 for a controller that learns nothing online.
-        With the wall time around ``act`` (the step's latency) and the
-        solver time, it splits a step as real-time MPC does.
+        Time spent *inside this* ``act`` learning from the transition that
+        led to this step (online refit, error pool, tube or calibration
+        update), in seconds: only when ``observe`` was not called for this
+        observation (otherwise 0, the update was timed around ``observe``);
+        0 for a controller that learns nothing online.
     extra : dict
         Controller-specific per-step values, not tabulated.
     """
@@ -112,6 +127,13 @@ class Controller(ABC):
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Return the action for observation ``obs`` and set :attr:`last_stats`."""
 
+    def observe(self, obs: np.ndarray) -> None:
+        """Learn from the transition that has just ended at observation ``obs`` (after ``env.step``).
+
+        Called at most once per observation, before ``act(obs)``. The default
+        learns nothing; online controllers override it (see the module docstring).
+        """
+
     def validate(self, task) -> None:
         """Check the parameters against ``task`` before any work (raise ``ValueError`` naming the field).
 
@@ -124,8 +146,12 @@ class Controller(ABC):
         return {}
 
 
-def timed_act(controller: Controller, obs) -> tuple[np.ndarray, "StepStats", float]:
-    """``controller.act(obs)`` timed (wall clock, s), with the statistics that call reported.
+def timed_act(controller: Controller, obs) -> tuple[np.ndarray, "StepStats", float, float]:
+    """``controller.act(obs)`` timed: ``(u, stats, wall_s, cpu_s)``, with the statistics that call reported.
+
+    ``wall_s`` is the wall clock (``time.perf_counter``), ``cpu_s`` the
+    calling thread's CPU time (``time.thread_time``, not inflated by other
+    processes on the machine).
 
     ``last_stats`` is cleared before the call, so statistics left over from
     the previous step can never be read as this step's; when ``act`` does not
@@ -133,10 +159,19 @@ def timed_act(controller: Controller, obs) -> tuple[np.ndarray, "StepStats", flo
     ``RuntimeWarning`` (recorded in the run's ``warnings`` column).
     """
     controller.last_stats = None
+    c0 = time.thread_time()
     t0 = time.perf_counter()
     u = controller.act(obs)
     wall = time.perf_counter() - t0
-    return u, reported_stats(controller), wall
+    cpu = time.thread_time() - c0
+    return u, reported_stats(controller), wall, cpu
+
+
+def timed_observe(controller: Controller, obs) -> float:
+    """``controller.observe(obs)`` timed (wall clock, s): the step's update time, apart from its latency."""
+    t0 = time.perf_counter()
+    controller.observe(obs)
+    return time.perf_counter() - t0
 
 
 def reported_stats(controller: Controller) -> "StepStats":

@@ -414,10 +414,24 @@ class KoopmanMPC(Controller):
         """``(solver, options)`` that solve ``problem`` (subclasses may pick per problem)."""
         return self.solver, self.solver_options
 
+    #: Called after every solve when set (``rkmpc-bench bench`` records the solves through it):
+    #: ``on_solve(problem, settings, result, wall_s)``. On the numeric layer ``problem`` is the problem
+    #: key (:meth:`reference_problem` gives its CVXPY form), ``settings`` the
+    #: :class:`~controllers.solvers.SolverSettings` and ``result`` the
+    #: :class:`~controllers.solvers.SolveResult`; on the CVXPY path ``problem`` is the ``cp.Problem``,
+    #: ``settings`` is ``None`` and ``result`` the ``(status, solver_time_s)`` of :func:`solve_problem`.
+    #: ``wall_s`` is the wall time of the solve call. The hook's own time counts in the step's latency.
+    on_solve = None
+
     def _solve_problem(self, problem: cp.Problem) -> tuple[str, float]:
         """:func:`solve_problem` with this controller's solver and options for ``problem``."""
         solver, options = self._solver_for(problem)
-        return solve_problem(problem, solver, options)
+        if self.on_solve is None:
+            return solve_problem(problem, solver, options)
+        t0 = time.perf_counter()
+        out = solve_problem(problem, solver, options)
+        self.on_solve(problem, None, out, time.perf_counter() - t0)
+        return out
 
     def reference_problem(self, key: str) -> cp.Problem:
         """The CVXPY problem (built once with ``Parameter`` s) that numeric problem ``key`` is the condensed form of.
@@ -438,7 +452,12 @@ class KoopmanMPC(Controller):
         solver = self._numeric_solvers.get(key)
         if solver is None or solver.settings != settings:
             solver = self._numeric_solvers[key] = make_solver(settings)
-        return solver.solve(data)
+        if self.on_solve is None:
+            return solver.solve(data)
+        t0 = time.perf_counter()
+        out = solver.solve(data)
+        self.on_solve(key, settings, out, time.perf_counter() - t0)
+        return out
 
     def _build(self, task) -> None:
         """Build the step's optimisation problem(s) once (subclasses)."""
@@ -455,6 +474,7 @@ class KoopmanMPC(Controller):
         self.u_prev_ = None
         self.plan_ = None
         self.plan_age_ = 0
+        self._observed = None   # (observation, lifted state) of the last observe, for the act that follows
         self._reset_extra(task)
 
     def _reset_extra(self, task) -> None:
@@ -467,13 +487,36 @@ class KoopmanMPC(Controller):
             return self.lifting_.initial(x)
         return self.lifting_.update(self.psi_, self.u_prev_, x)
 
+    def observe(self, obs) -> None:
+        """Learn from the transition ``(x_{t-1}, u_{t-1}) -> x_t`` that ended at ``obs`` (the update).
+
+        Lifts ``obs`` once (the lifted state is kept for the ``act(obs)``
+        that follows) and runs the controller's online learning
+        (:meth:`_observe`). Before the episode's first ``act`` there is no
+        transition and nothing is learnt.
+        """
+        if getattr(self, "psi_", None) is None:
+            return
+        x = np.array(obs, dtype=float)
+        psi = self.lifted_state(x)
+        self._observe(psi)
+        self._observed = (x, psi)
+
     def act(self, obs) -> np.ndarray:
-        psi = self.lifted_state(obs)
+        x = np.asarray(obs, dtype=float)
+        seen, self._observed = getattr(self, "_observed", None), None
         t_update = 0.0
-        if self.psi_ is not None:      # learn from the last transition first (online controllers), timed apart
-            t0 = time.perf_counter()
-            self._observe(psi)
-            t_update = time.perf_counter() - t0
+        if seen is not None:
+            if not np.array_equal(seen[0], x):
+                raise RuntimeError(f"{self.name}: act({x.tolist()}) after observe({seen[0].tolist()}): the update "
+                                   "already learnt a transition into the observed state; act on that observation")
+            psi = seen[1]             # observe(obs) has learnt from the transition and lifted the state
+        else:
+            psi = self.lifted_state(x)
+            if self.psi_ is not None:  # not observed: learn from the last transition first, timed apart
+                t0 = time.perf_counter()
+                self._observe(psi)
+                t_update = time.perf_counter() - t0
         plan, stats = self._solve(psi)
         stats.update_time_s = t_update
         if plan is not None:

@@ -14,6 +14,7 @@ Schema (all keys optional except ``env``, ``scenarios`` and ``controllers``)::
     reach_tol: 0.05                # reached_target <=> final ||x_T - target|| < reach_tol
     violation_tol: 1.0e-6          # a step violates when max(P x - q) > violation_tol
     margin_tol: 0.05               # a step is "near a bound" within this distance (near_bound_time_s)
+    deadline_fraction: 0.1         # deadline_miss_rate_frac counts cycles (update + act) over this share of dt
     plan_steps: [0, 10]            # steps whose planned trajectory and back-offs go to plans.csv
     seeds: [0, 1, 2]               # training-data seeds (or {range: [0, 20]})
     data: {trajectories: 5, steps: 6, action_scale: 1.0}   # policy: random | {controller: pid-hover, noise: 0.3}
@@ -93,6 +94,14 @@ def _pos_float(value, where, allow_zero=False):
     if not ok or value < 0 or (value == 0 and not allow_zero):
         raise ConfigError(f"{where}: expected a {'nonnegative' if allow_zero else 'positive'} finite number, got {value!r}")
     return float(value)
+
+
+def _fraction(value, where):
+    """A number in ``(0, 1]``."""
+    value = _pos_float(value, where)
+    if value > 1:
+        raise ConfigError(f"{where}: expected a number in (0, 1], got {value!r}")
+    return value
 
 
 def _vector(value, where):
@@ -231,6 +240,7 @@ class Experiment:
     output: str | None = None
     cost: CostSpec = CostSpec()
     tube_check_every: int = 1
+    deadline_fraction: float = 0.1
     description: str = ""
 
     def to_dict(self) -> dict:
@@ -248,7 +258,7 @@ class Experiment:
 
 _TOP_KEYS = {"name", "env", "episode_steps", "reach_tol", "violation_tol", "seeds", "data",
              "controller_defaults", "scenarios", "controllers", "output", "description", "plan_steps", "margin_tol",
-             "cost", "tube_check_every"}
+             "cost", "tube_check_every", "deadline_fraction"}
 
 
 def _parse_seeds(value):
@@ -438,6 +448,7 @@ def parse_experiment(raw: dict, default_name: str = "experiment") -> Experiment:
         output=output,
         cost=cost,
         tube_check_every=_pos_int(raw.get("tube_check_every", 1), "tube_check_every", minimum=0),
+        deadline_fraction=_fraction(raw.get("deadline_fraction", 0.1), "deadline_fraction"),
         description=description,
     )
 

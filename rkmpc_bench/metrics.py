@@ -22,19 +22,30 @@ import numpy as np
 import pandas as pd
 
 __all__ = ["episode_metrics", "summarize", "TIMING_COLUMNS", "wilson_interval", "cvar", "failures", "tracking_cost",
-           "tube_metrics", "certified_metrics", "apply_certificates", "warning_counts"]
+           "tube_metrics", "certified_metrics", "timing_metrics", "apply_certificates", "warning_counts"]
 
 #: Columns that legitimately differ between two runs of the same config and seed.
 TIMING_COLUMNS = (
     "wall_time_s", "solver_time_s", "update_time_s", "update_time_mean_s", "wall_time_min_s", "wall_time_mean_s", "wall_time_p95_s",
     "wall_time_max_s", "solver_time_mean_s", "solver_time_max_s", "fit_time_s",
     "wall_time_mean_ms", "wall_time_max_ms", "solver_time_mean_ms", "wall_time_p95_ms", "first_step_wall_time_s",
+    "cpu_time_s", "cpu_time_mean_s", "cycle_time_mean_s", "cycle_time_max_s", "deadline_miss_rate",
+    "deadline_miss_rate_frac", "deadline_misses", "deadline_misses_frac",
 )
 
 
 def episode_metrics(steps: pd.DataFrame, violation_tol: float, reach_tol: float,
-                    margin_tol: float = 0.05, dt: float = float("nan")) -> dict:
+                    margin_tol: float = 0.05, dt: float = float("nan"), deadline_fraction: float = 0.1) -> dict:
     """Per-episode figures from the step rows of one episode (rows t = 0..T, see runner).
+
+    Timing (:func:`timing_metrics`): the latency (``wall_time_*``, around
+    ``act``), the update (``update_time_mean_s``, around ``observe``), their
+    sum per step, the *cycle* (``cycle_time_*``), and the deadline misses:
+    ``deadline_miss_rate`` is the share of acted steps whose cycle exceeds
+    the task's sampling time ``dt``, ``deadline_miss_rate_frac`` the share
+    exceeding ``deadline_fraction * dt`` (the budget of an MPC sharing its
+    computer; the config's ``deadline_fraction``). The cycle, not the latency
+    alone, is what must fit: the runner learns from ``x_t`` before it acts on it.
 
     ``min_margin`` is the smallest distance to any state bound over the
     closed loop (``-max_t max_i (P x_t - q)_i``; negative when violated, exact
@@ -69,13 +80,40 @@ def episode_metrics(steps: pd.DataFrame, violation_tol: float, reach_tol: float,
         "solver_time_mean_s": float(np.nanmean(solv)) if solv.size and np.any(np.isfinite(solv)) else float("nan"),
         "solver_time_max_s": float(np.nanmax(solv)) if solv.size and np.any(np.isfinite(solv)) else float("nan"),
         # the online learning part of the step (StepStats.update_time_s); NaN for tables without the column
-        "update_time_mean_s": (float(np.nanmean(acted["update_time_s"].to_numpy(float)))
-                               if "update_time_s" in acted and acted["update_time_s"].notna().any() else float("nan")),
+        **timing_metrics(acted, dt, deadline_fraction),
         "infeasible_steps": int((~acted["status"].isin(["optimal", "optimal_inaccurate"])).sum()),
         "fallback_steps": int(acted["fallback"].astype(bool).sum()),
         **certified_metrics(steps, violation_tol),
         **tube_metrics(steps),
     }
+
+
+def timing_metrics(acted: pd.DataFrame, dt: float, deadline_fraction: float = 0.1) -> dict:
+    """Update, CPU, cycle and deadline figures of one episode's acted steps (see :func:`episode_metrics`).
+
+    NaN where the table lacks the column (tables written before it existed)
+    or, for the deadline rates, where ``dt`` is unknown.
+    """
+    nan = float("nan")
+
+    def col(name):
+        return acted[name].to_numpy(float) if name in acted else np.full(len(acted), nan)
+
+    wall, update, cpu = col("wall_time_s"), col("update_time_s"), col("cpu_time_s")
+    cycle = wall + np.nan_to_num(update, nan=0.0)
+    ok = np.isfinite(cycle)
+    out = {
+        "update_time_mean_s": float(np.nanmean(update)) if np.any(np.isfinite(update)) else nan,
+        "cpu_time_mean_s": float(np.nanmean(cpu)) if np.any(np.isfinite(cpu)) else nan,
+        "cycle_time_mean_s": float(cycle[ok].mean()) if ok.any() else nan,
+        "cycle_time_max_s": float(cycle[ok].max()) if ok.any() else nan,
+    }
+    known = ok.any() and np.isfinite(dt) and dt > 0
+    for suffix, budget in (("", dt), ("_frac", deadline_fraction * dt)):
+        misses = int(np.sum(cycle[ok] > budget)) if known else 0
+        out[f"deadline_misses{suffix}"] = misses
+        out[f"deadline_miss_rate{suffix}"] = misses / int(ok.sum()) if known else nan
+    return out
 
 
 def certified_metrics(steps: pd.DataFrame, violation_tol: float) -> dict:
@@ -366,6 +404,14 @@ def summarize(episodes: pd.DataFrame) -> pd.DataFrame:
             "update_time_mean_s": (float(ok["update_time_mean_s"].mean()) if "update_time_mean_s" in ok
                                    else float("nan")),
         })
+        if "cycle_time_mean_s" in ok:
+            row["cycle_time_mean_s"] = float(ok["cycle_time_mean_s"].mean())
+            row["cycle_time_max_s"] = float(ok["cycle_time_max_s"].max())
+            acted_steps = ok["steps"].sum()
+            for suffix in ("", "_frac"):
+                rates = pd.to_numeric(ok[f"deadline_miss_rate{suffix}"], errors="coerce")
+                row[f"deadline_miss_rate{suffix}"] = (float(ok[f"deadline_misses{suffix}"].sum() / acted_steps)
+                                                      if acted_steps and rates.notna().any() else float("nan"))
         if "certified_rate" in ok:
             row["certified_rate"] = weighted_mean(ok["certified_rate"], ok["steps"])
             row["violations_certified"] = int(ok["violations_certified"].sum())

@@ -12,7 +12,10 @@ Tables (the documented schema, see README):
 * ``steps.csv``: one row per time ``t = 0..T`` of every episode: the state
   ``x_t`` (columns named after the task's state names), the action ``u_t``
   applied at ``t`` (empty in the last row), ``violation`` = ``max(P x_t - q)``,
-  the step's ``wall_time_s`` (measured around ``act``), ``solver_time_s``,
+  the step's latency ``wall_time_s`` (wall clock around ``act``; ``cpu_time_s``
+  the thread's CPU time of the same call), ``update_time_s`` (around the
+  ``observe`` of the transition into ``x_t`` that preceded it, plus any update
+  done inside ``act``), ``solver_time_s``,
   ``status``, ``fallback`` (bool), ``fallback_kind`` (the layer or fallback that acted) and
   ``certified`` (the controller's robust layer with a calibrated tube chose the action;
   ``StepStats.extra["certified"]``);
@@ -42,7 +45,7 @@ import gymnasium as gym
 import numpy as np
 import pandas as pd
 
-from .controllers.base import timed_act
+from .controllers.base import timed_act, timed_observe
 from .config import ConfigWarning, Experiment, Scenario, validate_experiment
 from .data import collect
 from .io import source_revision, write_csv_atomic, write_metadata
@@ -69,8 +72,18 @@ class ExperimentResult:
 
 
 def run_episode(env, controller, scenario: Scenario, seed: int, n_steps: int,
-                plan_steps=(), tube_check_every: int = 1) -> tuple[list[dict], dict, list[dict]]:
+                plan_steps=(), tube_check_every: int = 1, on_step=None) -> tuple[list[dict], dict, list[dict]]:
     """Close the loop for ``n_steps`` steps; return the step rows, end-of-episode info and plan rows.
+
+    Each step is real-time MPC's cycle: ``controller.act(x_t)`` timed
+    (``wall_time_s``, the latency), ``env.step``, then
+    ``controller.observe(x_{t+1})`` timed (the update: online learning from
+    the transition just made, before the next ``act``); the step row of
+    ``t + 1`` gets that update's time as ``update_time_s`` (plus any update
+    ``act`` did itself, ``StepStats.update_time_s``). ``on_step(t, row,
+    stats)``, when given, is called after each ``env.step`` with the step's
+    row and :class:`~rkmpc_bench.controllers.base.StepStats` (outside the
+    timed calls; ``rkmpc-bench bench`` records its per-step figures there).
 
     At every ``t`` in ``plan_steps`` the controller's planned trajectory and
     back-offs (``StepStats.planned_states`` / ``backoffs``), if it reports them,
@@ -103,11 +116,12 @@ def run_episode(env, controller, scenario: Scenario, seed: int, n_steps: int,
     plan_steps = set(plan_steps)
     end = {"terminated": False, "termination_reason": ""}
     x = np.asarray(obs, dtype=float)
+    update = 0.0   # no transition precedes the first step
     try:
         for t in range(n_steps):
-            u, stats, wall = timed_act(controller, x)
+            u, stats, wall, cpu = timed_act(controller, x)
             u = np.asarray(u, dtype=float).reshape(task.m)
-            row = _row(t, x, u, task, info, wall, stats)
+            row = _row(t, x, u, task, info, wall, stats, update, cpu)
             x_true = np.asarray(info.get("state", x), dtype=float)
             check = None
             if (model is not None and t % tube_check_every == 0 and stats.planned_inputs is not None
@@ -126,11 +140,15 @@ def run_episode(env, controller, scenario: Scenario, seed: int, n_steps: int,
                 plans.extend(_plan_rows(t, stats, task, roll))
             obs, _, terminated, truncated, info = env.step(u.astype(env.action_space.dtype))
             x = np.asarray(obs, dtype=float)
+            if on_step is not None:
+                on_step(t, row, stats)
             if terminated:
                 end = {"terminated": True, "termination_reason": str(info.get("termination_reason", ""))}
                 break
             if truncated:
                 break
+            if t + 1 < n_steps:   # the update from the transition just made, before the next act
+                update = timed_observe(controller, x)
         rows.append(_row(len(rows), x, np.full(task.m, np.nan), task, info, np.nan, None))
     except Exception as exc:
         exc.rows = rows
@@ -176,7 +194,7 @@ def _plan_rows(t, stats, task, roll=None) -> list[dict]:
     return out
 
 
-def _row(t, x, u, task, info, wall, stats) -> dict:
+def _row(t, x, u, task, info, wall, stats, update: float = 0.0, cpu: float = float("nan")) -> dict:
     """One step row; scored on the true state (``info["state"]``) when the env gives it.
 
     Under measurement noise the controller sees ``x`` (the observation) while
@@ -193,11 +211,12 @@ def _row(t, x, u, task, info, wall, stats) -> dict:
     row["tracking_error"] = float(np.linalg.norm(x_true - task.target))
     row["action_clipped"] = bool(info.get("action_clipped", False)) if stats is not None else False
     row["wall_time_s"] = wall
+    row["cpu_time_s"] = cpu
     if stats is None:
         row.update(solver_time_s=np.nan, update_time_s=np.nan, status="", objective=np.nan, fallback=False,
                    fallback_kind="", certified=False)
     else:
-        row.update(solver_time_s=stats.solver_time_s, update_time_s=stats.update_time_s, status=stats.status,
+        row.update(solver_time_s=stats.solver_time_s, update_time_s=update + stats.update_time_s, status=stats.status,
                    objective=stats.objective,
                    fallback=bool(stats.fallback), fallback_kind=stats.fallback,
                    certified=bool(stats.extra.get("certified", False)) if stats.extra else False)
@@ -487,7 +506,7 @@ def _run_one(env, spec, dataset, data_error, sc, seed, exp):
     ep = {**_RUN_INFO_DEFAULTS, "n_train": dataset.n_transitions if dataset is not None else 0}
     ep["privileged"] = privileged
     if len(steps):
-        ep.update(episode_metrics(steps, exp.violation_tol, exp.reach_tol, exp.margin_tol, dt))
+        ep.update(episode_metrics(steps, exp.violation_tol, exp.reach_tol, exp.margin_tol, dt, exp.deadline_fraction))
         ep["tracking_cost"] = _episode_cost(steps, task, env, exp)
     ep.update(info)
     ep.update(end)

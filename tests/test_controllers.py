@@ -275,10 +275,10 @@ def test_a_controller_that_does_not_report_its_stats_never_gets_the_previous_ste
             return np.zeros(1)
 
     c = Forgetful()
-    _, first, wall = timed_act(c, np.zeros(2))
+    _, first, wall, _ = timed_act(c, np.zeros(2))
     assert first.status == "optimal" and wall >= 0.0
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        _, second, _ = timed_act(c, np.zeros(2))
+        _, second, _, _ = timed_act(c, np.zeros(2))
     assert second.status == UNREPORTED and np.isnan(second.solver_time_s)       # not the previous step's 0.5
     assert second is not first and any("did not set last_stats" in str(w.message) for w in caught)

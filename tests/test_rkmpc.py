@@ -455,8 +455,9 @@ def test_qp_layers_use_the_qp_solver():
 
 
 def test_update_time_is_measured_apart_from_the_plan(tiny_config, tmp_path):
-    """The online learning of a step (refit, calibration) is timed apart: 0 at an episode's first step, > 0 after,
-    within the step's wall time; the runner tabulates it per step and per episode."""
+    """The online learning of a step (refit, calibration) is timed apart from the latency: inside ``act`` when
+    nothing called ``observe`` (0 at an episode's first step, > 0 after), around ``observe`` in the runner, whose
+    steps then report no update inside ``act``; the runner tabulates it per step and per episode."""
     from rkmpc_bench import run_experiment
     from rkmpc_bench.config import parse_experiment
 
@@ -474,5 +475,34 @@ def test_update_time_is_measured_apart_from_the_plan(tiny_config, tmp_path):
     tiny_config["episode_steps"] = 6
     res = run_experiment(parse_experiment(tiny_config), output_dir=tmp_path / "out", progress=False, certify=False)
     acted = res.steps[res.steps["wall_time_s"].notna()]
-    assert (acted["update_time_s"] <= acted["wall_time_s"]).all() and (acted["update_time_s"] > 0).any()
+    assert (acted.loc[acted.t == 0, "update_time_s"] == 0).all() and (acted.loc[acted.t > 0, "update_time_s"] > 0).all()
+    assert (acted["cpu_time_s"] > 0).all()
+    ep = res.episodes.iloc[0]
+    assert ep["cycle_time_mean_s"] > ep["wall_time_mean_s"] and ep["deadline_miss_rate"] == 0.0
     assert (res.episodes["update_time_mean_s"] > 0).all()
+
+
+@pytest.mark.parametrize("tube", ["conformal", "lipschitz"])
+def test_observe_then_act_gives_the_inputs_of_act_alone(tube):
+    """The update split (``observe`` after ``env.step``, then ``act``) changes when the learning is timed, not
+    what is learnt: the inputs equal those of a loop that only calls ``act`` bit for bit; acting on another
+    observation than the one observed is an error, not a second update."""
+    env, ds, x0, tgt = _duffing(1)
+    runs = []
+    for split in (False, True):
+        c = RobustKoopmanMPC(tube=tube).fit(ds)
+        obs, _ = env.reset(options={"initial_state": x0, "target": tgt})
+        c.reset(obs, env.unwrapped.task)
+        us = []
+        for t in range(12):
+            if split and t:
+                c.observe(obs)
+            u = c.act(obs)
+            assert not split or t == 0 or c.last_stats.update_time_s == 0.0
+            us.append(np.array(u))
+            obs, *_ = env.step(u)
+        runs.append(np.array(us))
+    np.testing.assert_array_equal(runs[0], runs[1])
+    c.observe(obs)
+    with pytest.raises(RuntimeError, match="after observe"):
+        c.act(obs + 0.1)
