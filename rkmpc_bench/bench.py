@@ -4,7 +4,8 @@ For each scenario x seed of a config (the training data collected as the
 runner does) and each controller, one closed-loop episode is run as the
 controller is configured (by default on the numeric layer: condensed problem
 data from numpy handed to the solver's own API, :mod:`controllers.solvers`).
-Every solve of the episode is recorded (the CVXPY reference problem of the
+Every solve of the episode is recorded through the controller's public
+``on_solve`` hook (the CVXPY reference problem of the
 solve, :meth:`KoopmanMPC.reference_problem`, and its parameter values). Then,
 on the *same* recorded data, the baseline solves the same problems the way
 Table I's figures look like: a new CVXPY problem is constructed every step
@@ -14,11 +15,15 @@ canonicalisation). Its solutions are compared with the controller's.
 
 Per step (times in ms):
 
-* ``wall``: around ``act()`` (``time.perf_counter``), as the runner measures;
-  the recording hook's own time is subtracted. The first step of each
-  episode is reported apart (``first_ms``), the statistics are over the others.
+* ``wall``: the latency, around ``act()`` (``time.perf_counter``), measured by
+  the runner's own loop (:func:`rkmpc_bench.runner.run_episode`, whose
+  ``on_step`` hook collects the rows); the recording hook's own time is
+  subtracted. The first step of each episode is reported apart
+  (``first_ms``), the statistics are over the others.
 * ``cpu``: the thread's CPU time around ``act()`` (``time.thread_time``),
   insensitive to other processes on the machine.
+* ``update``: around ``observe()`` (the online learning from the transition
+  into the step, before its ``act``); ``cycle = update + wall``.
 * ``solver``: the solver's own reported time, summed over the step's solves
   (see :mod:`controllers.solvers` for what each solver's figure includes).
 * ``solve_wall``: wall time inside the step's solve calls (numeric layer or ``solve_problem``).
@@ -65,22 +70,24 @@ import cvxpy as cp
 import numpy as np
 import pandas as pd
 
-from rkmpc_bench.controllers.base import reported_stats
-
 __all__ = ["run_bench", "add_cli", "GOALS", "rebuild_problem", "check_goals", "format_table"]
 
-#: Targets the figures are reported against.
+#: Targets the figures are reported against (the latency is the wall time around ``act``).
 GOALS = {
-    "overhead_max": 1.2,        # per-step wall <= 1.2 x solver time, every controller
-    "robust_mean_ms_max": 1.6,  # fastest robust controller, mean wall per step on Duffing
-    "robust_mean_ms_max_quadrotor": 8.0,  # ... and on the quadrotor
+    "overhead_max": 1.3,        # per-step latency <= 1.3 x solver time, every controller that solves
+    "nominal_mean_ms_max": 0.3,  # nominal-kmpc, mean latency on Duffing
+    "robust_mean_ms_max": 0.4,  # fastest robust controller, mean latency on Duffing
+    "rkmpc_mean_ms_max": 1.0,   # default rkmpc, mean latency on Duffing
+    "rkmpc_mean_ms_max_quadrotor": 1.5,  # ... and on the quadrotor
     "speedup_min": 8.0,         # >= 8x faster than rebuild-each-step
     "max_over_median_max": 5.0, # max step (after the first) < 5 x median
 }
 
-#: Controllers added to a config's list unless it has them (label, name, params): the QP variant with
-#: OSQP (warm-started, as the speed issue asks) and with DAQP (a dense active-set solver).
+#: Controllers added to a config's list unless it has them (label, name, params): problem (7) with DAQP
+#: (a dense active-set QP solver) beside the config's ECOS, and the QP variant of rkmpc with OSQP
+#: (warm-started, as the speed issue asks) and with DAQP.
 EXTRA_CONTROLLERS = (
+    ("nominal-kmpc-daqp", "nominal-kmpc", {"solver": "DAQP", "solver_options": {}}),
     ("rkmpc-qp", "rkmpc-qp", {"solver": "OSQP", "solver_options": {}}),
     ("rkmpc-qp-daqp", "rkmpc-qp", {"solver": "DAQP", "solver_options": {}}),
 )
@@ -176,7 +183,7 @@ def _solver_of(controller, problem) -> tuple[str, dict]:
 
 
 class _Recorder:
-    """Wraps a controller's two solve entry points (numeric layer, CVXPY): records the step's solves, times itself.
+    """Records a controller's solves through its public ``on_solve`` hook (:class:`KoopmanMPC`) and times itself.
 
     Each record is ``(problem, parameter values, solver, options, status, solver time, input plan)``,
     with ``problem`` the CVXPY reference of the solve (what the baseline rebuilds).
@@ -189,57 +196,40 @@ class _Recorder:
         self.solve_wall = 0.0
         self.solvers: dict = {}      # solver names used, in order
         self.native = True
-        self.attached = []
+        self.attached = False
 
     def attach(self) -> None:
+        if hasattr(self.controller, "on_solve"):
+            self.controller.on_solve = self.record
+            self.attached = True
+
+    def record(self, problem, settings, out, wall) -> None:
+        h0 = time.perf_counter()
         c = self.controller
-        for name in ("_solve_numeric", "_solve_problem"):
-            inner = getattr(c, name, None)
-            if inner is None:
-                continue
-            setattr(c, name, self._wrap(name, inner))
-            self.attached.append(name)
-
-    def _wrap(self, name, inner):
-        c = self.controller
-        numeric = name == "_solve_numeric"
-
-        def solve(*args):
-            h0 = time.perf_counter()
-            if numeric:
-                key, data, settings = args
-                problem = c.reference_problem(key)
-                solver, options = settings.solver, settings.options
-            else:
-                problem = args[0]
-                solver, options = _solver_of(c, problem)
-            h1 = time.perf_counter()
-            out = inner(*args)
-            h2 = time.perf_counter()
-            snap = {p: np.array(p.value, dtype=float) for p in problem.parameters() if p.value is not None}
-            if numeric:
-                status, t = out.status, out.solver_time_s
-                u_var = _input_variable(c, problem)
-                u = (None if out.x is None or u_var is None
-                     else out.x[:u_var.size].reshape(u_var.shape, order="F"))
-            else:
-                status, t = out
-                u_var = _input_variable(c, problem)
-                u = None if u_var is None or u_var.value is None else np.array(u_var.value)
-            self.step_solves.append((problem, snap, solver, options, status, t, u))
-            self.solvers.setdefault(solver, None)
-            self.native &= numeric
-            h3 = time.perf_counter()
-            self.hook_time += (h1 - h0) + (h3 - h2)
-            self.solve_wall += h2 - h1
-            return out
-
-        return solve
+        numeric = settings is not None
+        if numeric:
+            problem = c.reference_problem(problem)
+            solver, options = settings.solver, settings.options
+            status, t = out.status, out.solver_time_s
+        else:
+            solver, options = _solver_of(c, problem)
+            status, t = out
+        snap = {p: np.array(p.value, dtype=float) for p in problem.parameters() if p.value is not None}
+        u_var = _input_variable(c, problem)
+        if numeric:
+            u = None if out.x is None or u_var is None else out.x[:u_var.size].reshape(u_var.shape, order="F")
+        else:
+            u = None if u_var is None or u_var.value is None else np.array(u_var.value)
+        self.step_solves.append((problem, snap, solver, options, status, t, u))
+        self.solvers.setdefault(solver, None)
+        self.native &= numeric
+        self.solve_wall += wall
+        self.hook_time += time.perf_counter() - h0
 
     def detach(self) -> None:
-        for name in self.attached:
-            self.controller.__dict__.pop(name, None)
-        self.attached = []
+        if self.attached:
+            self.controller.on_solve = None
+            self.attached = False
 
     def new_step(self) -> None:
         self.step_solves = []
@@ -257,39 +247,28 @@ def _input_variable(controller, problem):
 
 # --------------------------------------------------------------------------- episodes
 def _episode(env, controller, scenario, seed, n_steps, baseline: bool):
-    """One closed-loop episode; returns per-step rows."""
-    obs, info = env.reset(seed=int(seed), options=scenario.reset_options())
-    task = env.unwrapped.task
-    controller.reset(np.asarray(obs, dtype=float), task)
+    """One closed-loop episode through the runner's loop (:func:`rkmpc_bench.runner.run_episode`); per-step rows."""
+    from rkmpc_bench.runner import run_episode
+
     rec = _Recorder(controller)
-    rec.attach()
     rows, solves = [], []
-    x = np.asarray(obs, dtype=float)
+
+    def on_step(t, row, stats):
+        hook = rec.hook_time       # the recorder's own time, inside the timed act
+        rows.append({"t": t, "wall_s": row["wall_time_s"] - hook, "cpu_s": row["cpu_time_s"] - hook,
+                     "update_s": row["update_time_s"], "solver_s": float(stats.solver_time_s),
+                     "solve_wall_s": rec.solve_wall, "n_solves": len(rec.step_solves), "status": stats.status,
+                     "fallback": stats.fallback, "tracking_error": row["tracking_error"],
+                     "violation": row["violation"]})
+        solves.append(rec.step_solves)
+        rec.new_step()
+
+    rec.attach()
     try:
-        for t in range(n_steps):
-            rec.new_step()
-            controller.last_stats = None          # never the previous step's (controllers.base.timed_act)
-            c0 = time.thread_time()
-            t0 = time.perf_counter()
-            u = controller.act(x)
-            wall = time.perf_counter() - t0
-            cpu = time.thread_time() - c0
-            stats = reported_stats(controller)
-            rows.append({"t": t, "wall_s": wall - rec.hook_time, "cpu_s": cpu - rec.hook_time,
-                         "solver_s": float(stats.solver_time_s), "solve_wall_s": rec.solve_wall,
-                         "n_solves": len(rec.step_solves), "status": stats.status,
-                         "fallback": stats.fallback,
-                         "tracking_error": float(np.linalg.norm(x - task.target)),
-                         "violation": float(task.constraint_violation(x))})
-            solves.append(rec.step_solves)
-            obs, _, terminated, truncated, info = env.step(np.asarray(u, dtype=float).reshape(task.m)
-                                                           .astype(env.action_space.dtype))
-            x = np.asarray(obs, dtype=float)
-            if terminated or truncated:
-                break
+        steps, _, _ = run_episode(env, controller, scenario, seed, n_steps, tube_check_every=0, on_step=on_step)
     finally:
         rec.detach()
-    final_error = float(np.linalg.norm(x - task.target))
+    final_error = float(steps[-1]["tracking_error"])
     used = (list(rec.solvers), rec.native)
     if baseline:
         for row, step in zip(rows, solves):
@@ -462,6 +441,10 @@ def _summarise(steps: pd.DataFrame, baseline: bool) -> pd.DataFrame:
             "cpu_p95_ms": 1e3 * float(rest.cpu_s.quantile(0.95)), "cpu_max_ms": 1e3 * float(rest.cpu_s.max()),
             "cpu_max_over_median": float(rest.cpu_s.max() / rest.cpu_s.median()),
             "solver_mean_ms": float(np.mean(sv)), "solver_median_ms": float(np.median(sv)),
+            # the update (around observe, before each act) and the cycle update + act that must fit in dt
+            "update_mean_ms": 1e3 * float(rest.update_s.mean()), "update_max_ms": 1e3 * float(rest.update_s.max()),
+            "cycle_mean_ms": float(np.mean(w + 1e3 * rest.update_s.to_numpy())),
+            "cycle_max_ms": float(np.max(w + 1e3 * rest.update_s.to_numpy())),
             "solve_wall_mean_ms": 1e3 * float(rest.solve_wall_s.mean()),
             "own_mean_ms": float(np.mean(w - 1e3 * rest.solve_wall_s.to_numpy())),
             "solve_overhead": float(1e3 * rest.solve_wall_s.mean() / np.mean(sv)) if np.mean(sv) > 0 else float("nan"),
@@ -501,18 +484,30 @@ def check_goals(df: pd.DataFrame) -> list[tuple[str, bool, str]]:
     res = []
     solving = df[df.solver_mean_ms > 0]    # the solver-time goals concern controllers that solve problems
     for _, r in solving.iterrows():
-        res.append((f"{r.controller}: wall <= {GOALS['overhead_max']}x solver",
+        res.append((f"{r.controller}: latency <= {GOALS['overhead_max']}x solver",
                     bool(r.overhead <= GOALS["overhead_max"]),
                     f"{r.overhead:.2f}x (median {r.overhead_median:.2f}x); solve path alone {r.solve_overhead:.2f}x, "
-                    f"the controller's own work {r.own_mean_ms:.2f} ms/step"))
-    for env_key, goal_key, env_name in (("Duffing", "robust_mean_ms_max", "Duffing"),
-                                        ("Quadrotor", "robust_mean_ms_max_quadrotor", "quadrotor")):
-        robust = df[df.robust & df.env.str.contains(env_key)]
-        if len(robust):
+                    f"the controller's own work in act {r.own_mean_ms:.2f} ms/step, update {r.update_mean_ms:.2f} "
+                    f"ms/step apart"))
+    for env_key, env_name, goals in (("Duffing", "Duffing", (("nominal-kmpc", "nominal_mean_ms_max"),
+                                                            ("rkmpc", "rkmpc_mean_ms_max"))),
+                                     ("Quadrotor", "quadrotor", (("rkmpc", "rkmpc_mean_ms_max_quadrotor"),))):
+        here = df[df.env.str.contains(env_key)]
+        robust = here[here.robust]
+        if len(robust) and env_key == "Duffing":
             best = robust.loc[robust.wall_mean_ms.idxmin()]
-            res.append((f"fastest robust controller <= {GOALS[goal_key]} ms mean per step ({env_name})",
-                        bool(best.wall_mean_ms <= GOALS[goal_key]),
-                        f"{best.controller}: {best.wall_mean_ms:.2f} ms (CPU {best.cpu_mean_ms:.2f} ms)"))
+            res.append((f"fastest robust controller <= {GOALS['robust_mean_ms_max']} ms mean latency ({env_name})",
+                        bool(best.wall_mean_ms <= GOALS["robust_mean_ms_max"]),
+                        f"{best.controller}: {best.wall_mean_ms:.2f} ms (CPU {best.cpu_mean_ms:.2f} ms; "
+                        f"+ update {best.update_mean_ms:.2f} ms = cycle {best.cycle_mean_ms:.2f} ms)"))
+        for label, key in goals:
+            row = here[here.controller == label]
+            if len(row):
+                r = row.iloc[0]
+                res.append((f"{label} <= {GOALS[key]} ms mean latency ({env_name})",
+                            bool(r.wall_mean_ms <= GOALS[key]),
+                            f"{r.wall_mean_ms:.2f} ms (CPU {r.cpu_mean_ms:.2f} ms; + update {r.update_mean_ms:.2f} ms "
+                            f"= cycle {r.cycle_mean_ms:.2f} ms)"))
     if "speedup" in df:
         for _, r in solving.iterrows():
             res.append((f"{r.controller}: >= {GOALS['speedup_min']:.0f}x faster than rebuild-each-step",
@@ -535,6 +530,7 @@ def format_table(df: pd.DataFrame) -> str:
         "wall_max_ms": "max", "cpu_mean_ms": "cpu mean", "cpu_max_ms": "cpu max", "solver_mean_ms": "solver mean",
         "overhead": "wall/solver", "solve_overhead": "solve/solver", "own_mean_ms": "own",
         "max_over_median": "max/med", "cpu_max_over_median": "cpu max/med",
+        "update_mean_ms": "update mean", "cycle_mean_ms": "cycle mean",
     }
     if "speedup" in df:
         cols.update({"baseline_mean_ms": "rebuild mean", "speedup": "speedup", "speedup_solve": "speedup(solve)",
@@ -559,8 +555,10 @@ def format_report(df: pd.DataFrame) -> str:
         f"machine: {m.get('cpu')} x {m.get('cpu_count')} cores, Python {m.get('python')}, "
         f"load average {m.get('load_avg_before', float('nan')):.2f} before / {m.get('load_avg_after', float('nan')):.2f} after",
         "packages: " + ", ".join(f"{k} {pk.get(k)}" for k in ("cvxpy", "ecos", "clarabel", "osqp", "daqp", "numpy", "scipy")),
-        "per-step times in ms over the steps after the first ('first' = mean first step); cpu = the thread's CPU "
-        "time (not inflated by other processes); rebuild = the same problems constructed anew from numpy data "
+        "per-step times in ms over the steps after the first ('first' = mean first step); min..max, cpu = the "
+        "latency (around act: measurement to input; cpu = the thread's CPU time, not inflated by other processes); "
+        "update = the online learning around observe before each act, cycle = update + latency (what must fit "
+        "in dt when the loop learns before it acts); rebuild = the same problems constructed anew from numpy data "
         "and solved each step",
         "",
         format_table(df),

@@ -52,14 +52,21 @@ def test_bench_runs_and_reports():
     from rkmpc_bench.bench import check_goals, format_report, run_bench
 
     df = run_bench("duffing_paper", seeds=1, steps=4, controllers=["nominal-kmpc", "rkmpc-qp"])
-    assert set(df.controller) == {"nominal-kmpc", "rkmpc-qp", "rkmpc-qp-daqp"}   # names select every variant
-    assert df.set_index("controller").solver.to_dict() == {"nominal-kmpc": "ECOS", "rkmpc-qp": "OSQP",
-                                                           "rkmpc-qp-daqp": "DAQP"}
-    assert df.set_index("controller").robust.to_dict() == {"nominal-kmpc": False, "rkmpc-qp": True,
-                                                           "rkmpc-qp-daqp": True}
+    # names select every variant
+    assert set(df.controller) == {"nominal-kmpc", "nominal-kmpc-daqp", "rkmpc-qp", "rkmpc-qp-daqp"}
+    assert df.set_index("controller").solver.to_dict() == {"nominal-kmpc": "ECOS", "nominal-kmpc-daqp": "DAQP",
+                                                           "rkmpc-qp": "OSQP", "rkmpc-qp-daqp": "DAQP"}
+    assert df.set_index("controller").robust.to_dict() == {"nominal-kmpc": False, "nominal-kmpc-daqp": False,
+                                                           "rkmpc-qp": True, "rkmpc-qp-daqp": True}
     for col in ("first_ms", "wall_median_ms", "wall_p95_ms", "solver_mean_ms", "overhead", "speedup",
-                "baseline_mean_ms", "max_over_median", "cpu", "cpu_count", "cvxpy"):
+                "baseline_mean_ms", "max_over_median", "cpu", "cpu_count", "cvxpy", "update_mean_ms",
+                "cycle_mean_ms"):
         assert col in df
+    # the online learning is timed apart (around observe), the cycle is latency + update
+    byc = df.set_index("controller")
+    assert byc.loc["rkmpc-qp", "update_mean_ms"] > 0 and byc.loc["nominal-kmpc", "update_mean_ms"] < 0.05
+    assert byc.loc["rkmpc-qp", "cycle_mean_ms"] == pytest.approx(byc.loc["rkmpc-qp", "wall_mean_ms"]
+                                                                  + byc.loc["rkmpc-qp", "update_mean_ms"])
     assert df.native.all()          # every solve went through the numeric layer
     agree = df.set_index("controller").baseline_status_agree
     assert agree["nominal-kmpc"] == 1.0
