@@ -224,10 +224,16 @@ PAPER_TABLE_I = {("Duffing", "nominal-kmpc"): "5 / 12 / 61", ("Duffing", "rkmpc-
 
 
 def bench(csv_path) -> str:
-    """The solve-time benchmark's table (``rkmpc-bench bench ... -o FILE.csv``): ms per step after the first."""
+    """The solve-time benchmark's table (``rkmpc-bench bench ... -o FILE.csv``): ms per step after the first.
+
+    Latency (median, mean, p95, max) is the time from measurement to input
+    (``act``); update is the learning from the last transition done in
+    ``observe`` after the input is applied, and cycle their sum. A CSV from
+    before the two were timed apart has no update column (shown ``-``).
+    """
     d = pd.read_csv(csv_path) if Path(csv_path).is_file() else _read(Path(csv_path).parent, Path(csv_path).name)
-    header = ["controller", "solver", "median", "mean", "p95", "max", "solver mean", "own work", "wall/solver",
-              "rebuild-each-step", "speedup", "paper Table I"]
+    header = ["controller", "solver", "latency median", "latency mean", "p95", "max", "solver mean", "own work",
+              "latency/solver", "update mean", "cycle mean", "rebuild-each-step", "speedup", "paper Table I"]
     rows = []
     for _, r in d.iterrows():
         env = "Quadrotor" if "quadrotor" in str(r["env"]).lower() else "Duffing"
@@ -237,6 +243,8 @@ def bench(csv_path) -> str:
                      _g(r["wall_p95_ms"]), _g(r["wall_max_ms"]), _g(solver_ms) if has_solver else "-",
                      _g(r["own_mean_ms"]) if has_solver else "-",
                      f"{r['overhead']:.2f}" if has_solver else "-",
+                     _g(r["update_mean_ms"]) if "update_mean_ms" in r else "-",
+                     _g(r["cycle_mean_ms"]) if "cycle_mean_ms" in r else "-",
                      _g(r["baseline_mean_ms"]) if has_solver else "-",
                      f"{r['speedup']:.1f}x" if has_solver else "-",
                      PAPER_TABLE_I.get((env, str(r["controller"])), "-")])

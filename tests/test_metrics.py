@@ -112,3 +112,42 @@ def test_sweep_summary_has_the_same_columns():
     table = summarize_sweep(eps, ["data.steps"])
     assert list(table["failures"]) == [3, 1]
     assert table["rms_error_cvar50"].tolist() == pytest.approx([(0.4 + 0.5 * 0.3) / 1.5, 0.4])
+
+
+def test_timing_metrics_cycle_and_deadline_misses_by_hand():
+    """Cycle = latency + update; a miss is a cycle over dt (or over deadline_fraction * dt)."""
+    from rkmpc_bench.metrics import timing_metrics
+
+    acted = pd.DataFrame({"wall_time_s": [0.004, 0.002, 0.011, 0.0005],
+                          "update_time_s": [0.0, 0.0015, 0.0, 0.0090],
+                          "cpu_time_s": [0.003, 0.002, 0.010, 0.0005]})
+    out = timing_metrics(acted, dt=0.01, deadline_fraction=0.3)
+    cycle = np.array([0.004, 0.0035, 0.011, 0.0095])
+    assert out["cycle_time_mean_s"] == pytest.approx(cycle.mean())
+    assert out["cycle_time_max_s"] == pytest.approx(0.011)
+    assert out["update_time_mean_s"] == pytest.approx(0.002625)
+    assert out["cpu_time_mean_s"] == pytest.approx(0.003875)
+    assert (out["deadline_misses"], out["deadline_miss_rate"]) == (1, 0.25)          # 11 ms > 10 ms
+    assert (out["deadline_misses_frac"], out["deadline_miss_rate_frac"]) == (4, 1.0)  # all > 3 ms
+    # the update makes misses of its own: latencies 2 and 0.5 ms fit in 3 ms, their cycles do not
+    out = timing_metrics(acted.assign(update_time_s=0.0), dt=0.01, deadline_fraction=0.3)
+    assert out["deadline_misses_frac"] == 2
+
+
+def test_timing_metrics_without_dt_or_columns_are_nan_not_zero():
+    from rkmpc_bench.metrics import timing_metrics
+
+    out = timing_metrics(pd.DataFrame({"wall_time_s": [0.001, 0.002]}), dt=float("nan"))
+    assert math.isnan(out["deadline_miss_rate"]) and math.isnan(out["update_time_mean_s"])
+    assert math.isnan(out["cpu_time_mean_s"])
+    assert out["cycle_time_mean_s"] == pytest.approx(0.0015)   # an unknown update counts as none
+
+
+@pytest.mark.parametrize("bad", [0, -0.1, 1.5, "fast"])
+def test_deadline_fraction_is_checked_before_any_work(bad):
+    from rkmpc_bench.config import ConfigError, parse_experiment
+
+    raw = {"env": "rkmpc_bench/Duffing-v0", "deadline_fraction": bad,
+           "controllers": [{"name": "zero"}], "scenarios": [{"name": "a", "initial_state": [0.0, 0.0]}]}
+    with pytest.raises(ConfigError, match="deadline_fraction"):
+        parse_experiment(raw)
