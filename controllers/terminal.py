@@ -1,289 +1,36 @@
 r"""Robustly invariant terminal ellipsoid for a Hankel Koopman model with Lipschitz model error.
 
-This module replaces the terminal ball of the paper's Prop. 2/3, whose
-condition (14) cannot hold for a Hankel model (ERRATA 5), by an ellipsoid
-certified with a linear matrix inequality (LMI). Everything below is proved
-here; every numerical solution is re-checked in the original ``P`` form and
-discarded if the re-check fails.
+The paper's terminal ball (Prop. 2/3) needs condition (14), which no gain
+``K`` can satisfy for a Hankel model when ``L > 0``: the shift rows of
+``A + B K`` give ``||A + B K||_op >= 1`` (ERRATA 5). This module certifies an
+ellipsoid ``Omega = {Psi : (Psi - Psi_st)' P (Psi - Psi_st) <= 1}`` with a
+linear feedback ``u = u_st + K (Psi - Psi_st)`` instead.
 
-Why Prop. 2 fails (ERRATA 5)
-----------------------------
-If ``d_x >= 1``, the rows of ``A + B K`` that copy ``x_t`` into the
-``x_{t-1}`` slot of the next lifted state are ``[I_n 0 ... 0]``. ``B_fixed``
-is zero there, so ``K`` does not change them. (The same holds for
-``d_u >= 2``: the rows that copy ``u_{t-1}`` into the ``u_{t-2}`` slot are
-selections.) For a unit vector ``e`` that picks one
-such row, ``||(A + B K)' e|| = 1``, so ``||A + B K||_op >= 1`` for **every**
-``K``. Condition (14), ``||A + BK||_op + L max(||K||_op, 1) <= 1``, can then
-never hold when ``L > 0``. The cause is the Euclidean ball: a shift is not a
-contraction in the 2-norm. It can be one in a weighted norm
-``sqrt(z' P z)``. So we look for a shape matrix ``P`` as well as ``K``.
+Main result. For the true lifted dynamics
+``Psi+ = A Psi + B u + E eps_x(Psi, u)`` (label (D)) with ``eps_x``
+``L``-Lipschitz in ``[Psi; u]`` and a steady state ``(Psi_st, u_st)``: if the
+LMIs (I), (S), (U) hold in ``(Qh, Yh, tau)``, then ``P = tau Qh^{-1}`` and
+``K = Yh Qh^{-1}`` make ``Omega`` robustly invariant with
+``V(z+) <= rho^2 V(z)`` (``rho = rate``), and every point of ``Omega`` and
+its feedback input satisfy the state and input constraints. (I) is jointly
+convex in ``(Qh, Yh, tau)``; the only nonconvexity, ``log det`` in ``tau``,
+is handled by one SDP for the smallest feasible ``tau`` and a 1-D search
+above it, one SDP (the balanced form (I_tau)) per value. Every candidate is re-checked in the original ``P`` form in numpy (the
+S-procedure matrix ``M(tau; P)`` and the support functions) and is discarded
+if the re-check fails, so a solver error can never certify a set.
 
-Setting and notation
---------------------
-Lifted dimension ``N``, input dimension ``m``, error dimension ``n_w``
-(``E`` is ``N x n_w``; for the Hankel model ``E = [I_n; 0]``, ``n_w = n``).
-The true lifted dynamics are
+The proof (Lemma 1 to Step 7), the labels (D), (I), (S), (U), (M), (I_tau),
+the handling of the nonconvexity, the margins of the re-check and the limits
+of the theorem are in ``docs/terminal_set.md``.
 
-    Psi+ = A Psi + B u + E eps_x(Psi, u),                                  (D)
-
-with ``eps_x`` ``L``-Lipschitz in the stacked vector ``[Psi; u]`` (2-norm,
-Assumption 1). ``(Psi_st, u_st)`` is a steady state of (D):
-``Psi_st = A Psi_st + B u_st + E eps_st`` with ``eps_st = eps_x(Psi_st, u_st)``.
-For a Hankel model ``Psi_st = [x_st, ..., x_st, u_st, ..., u_st]`` (ERRATA 9);
-the shift rows then hold, and an offset-free controller supplies the
-estimate of ``eps_st``. The point need not be a stable equilibrium of the
-open loop. ``K`` only has to stabilise it (ERRATA 14). Write
-
-    z = Psi - Psi_st,   A_K = A + B K,   G = [I_N; K]   ((N+m) x N),
-    V(z) = z' P z,      Omega = {z : V(z) <= 1},     Q = P^{-1},
-
-and, for the constraints, ``SafeSet = {x : P_s x <= q}`` (rows ``p_i``) and
-``U = {u : H u <= g}`` (rows ``h_j``), with margins
-
-    b_i = q_i - p_i . x_st   (x_st = C Psi_st),      e_j = g_j - h_j . u_st.
-
-``Omega`` depends on the target only through ``b`` and ``e``.
-
-Theorem
--------
-Let ``0 < rho <= 1`` (``rate``) and ``L > 0``. Suppose ``Qh`` (symmetric,
-``N x N``), ``Yh`` (``m x N``) and ``tau > 0`` satisfy
-
-    LMI(Qh, Yh) =
-      [ rho^2 Qh       0      (A Qh + B Yh)'   L Qh     L Yh' ]
-      [ 0              I_nw   E'               0        0     ]
-      [ A Qh + B Yh    E      Qh               0        0     ]  >= 0,     (I)
-      [ L Qh           0      0                I_N      0     ]
-      [ L Yh           0      0                0        I_m   ]
-
-    Qh > 0,
-    c_i' Qh c_i <= tau b_i^2            for every state row, c_i = C' p_i,  (S)
-    [ tau e_j^2   h_j' Yh ]
-    [ Yh' h_j     Qh      ]  >= 0       for every input row,                (U)
-
-and ``b_i >= 0``, ``e_j >= 0``. Set ``P = tau Qh^{-1}`` and ``K = Yh Qh^{-1}``.
-Then, for every ``Psi_0`` with ``Psi_0 - Psi_st`` in ``Omega``, the closed loop
-``u_t = u_st + K (Psi_t - Psi_st)`` of (D) satisfies, for all ``t >= 0``:
-
-  (a) ``V(Psi_{t+1} - Psi_st) <= rho^2 V(Psi_t - Psi_st)``, so ``Psi_t - Psi_st``
-      stays in ``Omega`` (robust invariance) and, for ``rho < 1``, decays
-      geometrically;
-  (b) ``p_i . C Psi_t <= q_i`` for every ``i`` (safety);
-  (c) ``h_j . u_t <= g_j`` for every ``j`` (admissible feedback).
-
-Conversely, (I) with ``tau > 0`` is also *necessary* for (a) against every
-error allowed by the Lipschitz bound (any ``w`` in the set ``W(z)`` below).
-So the search is exact within the class "ellipsoid centred at ``Psi_st`` with
-a linear gain" (lossless S-lemma, Lemma 3), up to the numerical margin
-described under "Re-check". For ``L = 0`` the theorem holds
-with (I) replaced by ``[[rho^2 Q, (A Q + B Y)'], [A Q + B Y, Q]] >= 0`` in
-``(Q, Y) = (P^{-1}, K P^{-1})``. (S) and (U) are then read with
-``(Qh, Yh, tau) = (Q, Y, 1)``, and the reported multiplier is ``tau = 0``.
-
-Proof
------
-**Lemma 1 (error increment).** Under ``u = u_st + K z`` we have
-``z+ = A_K z + E w`` with ``w = eps_x(Psi, u) - eps_x(Psi_st, u_st)``, and
-
-    ||w|| <= L ||[z; K z]|| = L ||G z||,   i.e.   w'w <= L^2 z'(I + K'K) z.
-
-*Proof.* Subtract the steady-state equation from (D). Then apply the
-Lipschitz bound to the increment ``[Psi - Psi_st; u - u_st] = [z; K z]``. Note
-that ``||G z|| <= sqrt(1 + ||K||^2) ||z||``, not ``max(||K||, 1) ||z||``
-(ERRATA 10). Below we use the exact quadratic form, not this bound. []
-
-Write ``W(z) = {w : ||w|| <= L ||G z||}``. It is homogeneous:
-``W(s z) = s W(z)`` for ``s > 0``.
-
-**Lemma 2 (homogeneity).** ``V(A_K z + E w) <= rho^2 V(z)`` for all ``z`` and all
-``w`` in ``W(z)`` implies (a). When ``rho = 1`` it is also equivalent to the
-robust invariance of ``Omega`` alone: "``z`` in ``Omega``, ``w`` in ``W(z)``
-implies ``A_K z + E w`` in ``Omega``".
-
-*Proof.* The first claim is immediate. For the equivalence with ``rho = 1``,
-take ``z != 0``, ``w`` in ``W(z)`` and ``s = V(z)^{-1/2}``. Then ``s z`` lies
-on the boundary of ``Omega`` and ``s w`` lies in ``W(s z)``. Invariance gives
-``s^2 V(A_K z + E w) <= 1 = s^2 V(z)``. For ``z = 0``, ``W(0) = {0}``. []
-
-**Lemma 3 (S-procedure).** Let
-``sigma_0(z, w) = rho^2 V(z) - V(A_K z + E w)`` and
-``sigma_1(z, w) = L^2 ||G z||^2 - ||w||^2``. Then
-``sigma_1 >= 0  =>  sigma_0 >= 0`` holds iff there is ``tau >= 0`` with
-``sigma_0 - tau sigma_1 >= 0`` for all ``(z, w)``. In matrix form:
-
-    M(tau; P) = [ rho^2 P - tau L^2 G'G    0     ]  -  [A_K  E]' P [A_K  E]  >= 0.    (M)
-                [ 0                        tau I ]
-
-*Proof.* "If": ``sigma_0 >= tau sigma_1 >= 0``. "Only if": this is
-Yakubovich's S-lemma. It applies because ``sigma_1(z, 0) = L^2 ||G z||^2 > 0``
-for ``z != 0`` (Slater point; it needs ``L > 0``). Only "if" is used for
-soundness. If ``E != 0`` and ``P > 0``, the lower-right block
-``tau I - E'PE >= 0`` forces ``tau >= lambda_max(E'PE) > 0``. []
-
-**Step 4 (homogeneous rescaling).** ``M`` is jointly linear in ``(P, tau)``, so
-``M(tau; P) = tau M(1; P / tau)``. Put ``Ph = P / tau`` and
-``Qh = Ph^{-1} = tau Q``. For ``tau > 0``, (M) is equivalent to
-``M(1; Ph) >= 0``. The multiplier no longer appears in the invariance
-condition. It moves into the constraints (Step 7).
-
-**Step 5 (Schur complements).** Schur lemma: for ``R > 0``,
-``[[X, F'], [F, R]] >= 0  <=>  X - F' R^{-1} F >= 0``.
-(i) ``M(1; Ph) = D - F' Ph F`` with ``D = diag(rho^2 Ph - L^2 G'G, I)``,
-``F = [A_K, E]``, and ``Ph = Qh^{-1}``. With ``R = Qh`` this gives
-
-    [ rho^2 Ph - L^2 G'G   0    A_K' ]
-    [ 0                    I    E'   ]  >= 0.
-    [ A_K                  E    Qh   ]
-
-(ii) The matrix in (i) is ``X0 - S' S``, where ``X0`` is the same matrix with
-``rho^2 Ph`` in the upper-left corner and ``S = [L G, 0, 0]``. With
-``R = I_{N+m}``, it is PSD iff
-
-    [ rho^2 Ph   0    A_K'   L G' ]
-    [ 0          I    E'     0    ]
-    [ A_K        E    Qh     0    ]  >= 0.
-    [ L G        0    0      I    ]
-
-**Step 6 (congruence).** ``T = diag(Qh, I, I, I)`` is nonsingular, so
-``X >= 0  <=>  T' X T >= 0``. The congruence maps ``rho^2 Ph`` to
-``rho^2 Qh Ph Qh = rho^2 Qh``, ``A_K'`` to ``Qh A_K' = (A Qh + B Yh)'`` and
-``L G'`` to ``L Qh [I, K'] = L [Qh, Yh']`` with ``Yh = K Qh``. Splitting
-``G = [I; K]`` into its two row blocks gives exactly (I). (I) is linear in
-``(Qh, Yh)``.
-
-**Step 7 (constraints and support functions).** ``Omega = Q^{1/2} Ball(0, 1)``
-with ``Q = P^{-1} = Qh / tau``. Its support function is
-``max_{z in Omega} c'z = ||Q^{1/2} c|| = ||P^{-1/2} c||``, attained at
-``z = Q c / ||Q^{1/2} c||``. Hence:
-
-* every ``z`` in ``Omega`` satisfies ``p_i . C (Psi_st + z) <= q_i`` iff
-  ``||P^{-1/2} C' p_i|| <= b_i`` (ERRATA 6, with ``q_i``, and the support
-  function in place of ``||C' p_i|| r``). Equivalently ``b_i >= 0`` and
-  ``c_i' Qh c_i <= tau b_i^2``, which is (S);
-* every ``z`` in ``Omega`` satisfies ``h_j . (u_st + K z) <= g_j`` iff
-  ``||P^{-1/2} K' h_j|| <= e_j``, i.e. ``e_j >= 0`` and
-  ``h_j' K Q K' h_j <= e_j^2``. Since ``K Q K' = Yh Qh^{-1} Yh' / tau``, this
-  is ``tau e_j^2 - h_j' Yh Qh^{-1} Yh' h_j >= 0``. By the Schur lemma with
-  ``R = Qh``, that is (U).
-
-Both are necessary and sufficient for ``Omega`` to lie in the constraint
-sets. (S) and (U) are jointly linear in ``(Qh, Yh, tau)``.
-
-**Conclusion (induction).** Take ``z_t`` in ``Omega``. By Step 7, ``x_t`` lies
-in SafeSet and ``u_t`` lies in ``U``: this is (b) and (c). By Lemma 1,
-``z_{t+1} = A_K z_t + E w_t`` with ``w_t`` in ``W(z_t)``. Steps 4 to 6 turn
-(I) into (M) for ``(P, K, tau)``, and Lemma 3 ("if") then gives
-``V(z_{t+1}) <= rho^2 V(z_t) <= 1``, which is (a). []
-
-For ``L = 0``, ``W(z) = {0}`` and (M) reduces to
-``rho^2 P - A_K' P A_K >= 0``. Its Schur complement with ``Q = P^{-1}`` and
-congruence by ``diag(Q, I)`` give the nominal LMI. The S-lemma is not needed.
-
-How the nonconvexity is handled
--------------------------------
-The printed problem is bilinear: ``tau`` multiplies ``P``, and ``K`` multiplies
-``P``. ``Q = P^{-1}`` and ``Y = K Q`` remove the second product. The term
-``tau L^2 [Q; Y]'[Q; Y]`` is quadratic in ``(Q, Y)`` and is handled by the
-Schur complement of Step 5(ii). Step 4 removes ``tau`` from the invariance
-LMI altogether. The feasible set ``F`` of ``(Qh, Yh, tau)`` in (I), (S), (U)
-is therefore **jointly convex**. It is also monotone in ``tau``: if
-``(Qh, Yh, tau)`` is in ``F``, so is ``(Qh, Yh, tau')`` for every
-``tau' >= tau``. The feasible multipliers form an interval
-``[tau_min, inf)``. One SDP, ``min tau over F``, decides whether *any*
-certificate exists. If it is infeasible, no ellipsoid centred at ``Psi_st``
-with a linear gain is robustly invariant against ``W``, for this ``rho``,
-while satisfying the constraints (by the "only if" of Lemma 3). Since the
-feasible set grows with ``tau`` and large ``tau`` shrinks ``Omega`` onto
-``Psi_st``, infeasibility here means that (I) itself fails: ``L`` is too
-large for the model, whatever the constraints. An ``infeasible_inaccurate``
-verdict from the first solver is cross-checked with the other one before
-infeasibility is reported. Either way, a wrong verdict can only be
-conservative, because nothing is ever certified without the re-check.
-
-Only the objective is nonconvex:
-``log det Q = log det Qh - N log tau``. For fixed ``tau`` it is a concave
-maximisation over a convex set, i.e. an SDP. ``tau`` enters it as a CVXPY
-``Parameter``, so the problem is compiled only once. The outer 1-D search over
-``log tau`` uses a log grid on ``[tau_min, 1000 tau_min]`` followed by a
-golden-section refinement around the best grid point, or the user's
-``tau_grid`` as given. The search is not proved globally optimal in ``tau``.
-It does not need to be: soundness rests on the re-check below, not on
-optimality.
-
-**Balanced form solved for fixed tau.** In ``(Qh, Yh)`` the LMI mixes blocks
-of size ``tau |Q|`` with identity blocks, and Clarabel stalls on that
-(measured: ``InsufficientProgress`` on the N = 5 example). For fixed ``tau``
-the code therefore solves for ``(Q, Y) = (Qh, Yh) / tau`` directly. The
-congruence ``diag(tau^{-1/2} I, I, tau^{-1/2} I, I, I)`` of (I) at
-``Qh = tau Q`` gives the equivalent
-
-    LMI_tau(Q, Y) =
-      [ rho^2 Q      0              (A Q + B Y)'    L sqrt(tau) Q    L sqrt(tau) Y' ]
-      [ 0            I              E'/sqrt(tau)    0                0              ]
-      [ A Q + B Y    E/sqrt(tau)    Q               0                0              ]  >= 0,   (I_tau)
-      [ L sqrt(tau) Q    0          0               I                0              ]
-      [ L sqrt(tau) Y    0          0               0                I              ]
-
-with (S): ``c_i' Q c_i <= b_i^2`` and (U): ``[[e_j^2, h_j' Y], [Y' h_j, Q]] >= 0``.
-(I_tau) is also what Steps 5 and 6 give when applied to (M) directly, with
-``R = tau^{-1} I`` in Step 5(ii) and ``T = diag(Q, tau^{-1/2} I, I, tau^{1/2} I)``.
-The tau-free form (I) is used only for the ``min tau`` SDP. Then
-``P = Q^{-1}`` and ``K = Y Q^{-1}``.
-
-A cap ``Q <= q_cap I`` (by default ``q_cap = 100 r_max^2``, with ``r_max``
-the largest state-constraint radius ``b_i / ||c_i||``) keeps every SDP
-bounded. Without it, a Hankel ellipsoid can be unboundedly long in
-delayed-coordinate directions that neither the constraints nor ``L`` limit
-(for ``L = 0`` always; for ``L > 0`` up to ``Qh <= rho^2/L^2 I``). Past
-states of a safe trajectory lie in SafeSet anyway. The cap only shrinks
-``Omega``, so the theorem is unaffected.
-
-Re-check in P form (numpy)
---------------------------
-For each candidate, ``P = tau Qh^{-1}`` and ``K = Yh Qh^{-1}`` are recovered,
-and then :func:`recheck_ellipsoid` verifies the *original* conditions with no
-solver in the loop:
-
-* ``P`` is symmetric positive definite;
-* the S-procedure matrix ``S = -M(tau; P)``, i.e.
-  ``[[A_K'PA_K - rho^2 P + tau L^2 (I + K'K), A_K'PE], [E'PA_K, E'PE - tau I]]``,
-  normalised by the congruence ``diag(P^{-1/2}, tau^{-1/2} I)``, has
-  ``lambda_max <= tol``. Then ``V(z+) <= (rho^2 + tol (1 + rho^2 + tol)) V(z)``
-  for every admissible ``w``. (The normalised ``tau L^2 G'G`` block is
-  ``<= (rho^2 + tol) I`` by the same inequality.) With the default ``tol = 1e-9``
-  the invariance error is below ``3e-9`` relative;
-* the support-function conditions ``||P^{-1/2} C' p_i|| <= b_i`` and
-  ``||P^{-1/2} K' h_j|| <= e_j`` hold up to ``1e-12`` relative rounding.
-
-The SDPs are solved with a small margin ``delta`` (``margin``, default
-``1e-6``): ``rho^2`` is replaced by ``rho^2 - delta``, the identity block
-of the ``w`` row by ``(1 - delta) I``, and ``b``, ``e`` by
-``(1 - delta) b``, ``(1 - delta) e``. In exact arithmetic this yields
-``M(tau; P) >= delta diag(P, tau I)``, i.e. a normalised ``S <= -delta I``, and
-strict support inequalities. Solver errors of order ``1e-8`` are absorbed, and
-the exact re-check passes with room to spare. A candidate that fails the
-re-check is never returned as feasible.
-
-Use as the terminal constraint (13b)
-------------------------------------
-``|| P^{1/2} (Psi_T - Psi_st) || <= 1``, a second-order cone
-(:meth:`TerminalEllipsoid.sqrt_P`). With the feedback
-``u = u_st + K (Psi - Psi_st)`` applied from ``Psi_T`` on, the continuation
-stays in ``Omega`` and satisfies the state and input constraints by (a), (b)
-and (c). This is the standard shifted-sequence argument for recursive
-feasibility.
-
-Limits (what the theorem does not cover)
-----------------------------------------
-* The Lipschitz bound must hold with this ``L`` wherever the closed loop goes
-  (inside ``Omega``). The sample value (9) is a lower bound (ERRATA 8, 13).
-* ``(Psi_st, u_st)`` must be a *true* steady state, with ``eps_st`` the true
-  error there. If the estimate of ``eps_st`` is off by ``delta``, a constant
-  disturbance ``E delta`` appears, and (I) does not cover it.
-* In RK-MPC (13b) the terminal constraint acts on the surrogate ``Psi_T^sur``.
-  The gap to the true ``Psi_T`` has to be covered by the tube (15) or by
-  tightening ``Omega``. That is outside this module.
+Entry points: :func:`robust_invariant_ellipsoid` (the SDPs and re-check,
+returns a :class:`TerminalEllipsoid`), :func:`recheck_ellipsoid` (the
+solver-free re-check), :func:`check_invariance_samples` and
+:func:`worst_case_error` (sampling checks) and
+:func:`hankel_shift_norm_bound` (the ERRATA 5 lower bound). The controller
+``rkmpc`` uses the ellipsoid as its terminal constraint (13b),
+``||P^{1/2} (Psi_T - Psi_st)|| <= 1`` (:meth:`TerminalEllipsoid.sqrt_P`),
+with ``terminal="ellipsoid"``.
 """
 from __future__ import annotations
 
@@ -329,8 +76,8 @@ class TerminalEllipsoid:
     K : ndarray, shape (m, N)
         Gain of ``u = u_st + K (Psi - Psi_st)``.
     tau : float
-        S-procedure multiplier for ``(P, K)`` in the matrix ``M(tau; P)`` of the
-        module docstring (0 for ``L = 0``).
+        S-procedure multiplier for ``(P, K)`` in the matrix ``M(tau; P)``, label
+        (M) of ``docs/terminal_set.md`` (0 for ``L = 0``).
     feasible : bool
         True only if ``(P, K, tau)`` passed the P-form re-check
         (:func:`recheck_ellipsoid`).
@@ -460,7 +207,7 @@ def recheck_ellipsoid(P, K, tau, A, B, E, L, Ps, qs, H, g, C, x_st, u_st,
                       rate: float = 1.0, tol: float = 1e-9, support_rtol: float = 1e-12) -> dict:
     """Verify the theorem's conditions for given ``(P, K, tau)`` in numpy, without a solver.
 
-    Checks (see the module docstring):
+    Checks (see "Re-check in P form" in ``docs/terminal_set.md``):
 
     1. ``P`` is finite, symmetric (to rounding) and positive definite;
     2. ``lambda_max(T S T) <= tol`` with
@@ -555,7 +302,7 @@ def recheck_ellipsoid(P, K, tau, A, B, E, L, Ps, qs, H, g, C, x_st, u_st,
 # SDP
 # ----------------------------------------------------------------------------
 class _Sdp:
-    """The SDPs of the module docstring.
+    """The SDPs of ``docs/terminal_set.md`` (labels (I), (I_tau), (S), (U) there).
 
     ``mode="tau"``   : variables ``(Q, Y)``, fixed multiplier (``Parameter`` ``sqrt(tau)``), the
                        balanced LMI (I_tau) with (S), (U); maximise ``log det Q``.
@@ -654,7 +401,7 @@ def robust_invariant_ellipsoid(A, B, E, L, Ps, qs, H, g, C, x_st, u_st, tau_grid
                                q_cap: float | None = None, fallback: str | None = "auto") -> TerminalEllipsoid:
     """Largest-volume robustly invariant ellipsoid ``{z : z' P z <= 1}`` with feedback ``u = u_st + K z``.
 
-    Solves the SDPs of the module docstring (theorem: (I), (S), (U)), maximising
+    Solves the SDPs of ``docs/terminal_set.md`` (theorem: (I), (S), (U)), maximising
     ``log det P^{-1}`` over the multiplier ``tau``. Every candidate is re-checked
     in P form (:func:`recheck_ellipsoid`), and only a candidate that passes can
     be returned as feasible. The function never raises on an infeasible or
@@ -697,8 +444,8 @@ def robust_invariant_ellipsoid(A, B, E, L, Ps, qs, H, g, C, x_st, u_st, tau_grid
         the SCS fallback costs about 3 s per SDP at N = 11 and rarely passes
         the re-check.
     q_cap : float, keyword, optional
-        Upper bound ``P^{-1} <= q_cap I``, which keeps every SDP bounded (see the
-        module docstring). ``None`` (default) gives ``100 max_i (b_i / ||c_i||)^2``,
+        Upper bound ``P^{-1} <= q_cap I``, which keeps every SDP bounded (see
+        ``docs/terminal_set.md``). ``None`` (default) gives ``100 max_i (b_i / ||c_i||)^2``,
         i.e. semi-axes at most 10 times the largest state-constraint radius, or 1
         with no state rows. ``numpy.inf`` disables the cap.
 
@@ -752,7 +499,7 @@ def robust_invariant_ellipsoid(A, B, E, L, Ps, qs, H, g, C, x_st, u_st, tau_grid
         return _fail(f"infeasible: steady-state input violates the input set (row {j}, margin {e[j]:.3g} < 0)")
     Cs, b, Hm, e = Cs[nz_s], b[nz_s], Hm[nz_u], e[nz_u]
     b_s, e_s = (1.0 - margin) * b, (1.0 - margin) * e
-    rate2_s = rate ** 2 - margin          # with w22 = 1 - margin: normalised S <= -margin I (module docstring)
+    rate2_s = rate ** 2 - margin          # with w22 = 1 - margin: normalised S <= -margin I (docs/terminal_set.md)
     w22 = 1.0 - margin
 
     radii2 = (b / np.linalg.norm(Cs, axis=1)) ** 2 if Cs.shape[0] else np.zeros(0)
@@ -976,7 +723,7 @@ def check_invariance_samples(ell: TerminalEllipsoid, A, B, E, L, psi_st, n_sampl
     ``w`` ranges over the exact worst case (:func:`worst_case_error`, radius
     ``L ||[z; K z]||``) and ``n_random_w`` random directions of the same
     norm. The next point is ``A_K z + E w``, i.e. (D) with an error increment
-    allowed by Lemma 1.
+    allowed by Lemma 1 (both in ``docs/terminal_set.md``).
 
     If ``Ps, qs, C`` (and ``H, g, u_st``) are given, every sampled point and
     every successor is also tested against ``Ps C Psi <= qs`` and
