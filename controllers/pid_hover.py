@@ -1,4 +1,4 @@
-"""A classical cascaded PID position controller for the quadrotor, and exploration built on it.
+"""A classical cascaded PID position controller for the quadrotor.
 
 :class:`PIDHover` is the *classical reference* of the quadrotor benchmark,
 not a data-driven controller: it learns nothing from data and instead knows
@@ -8,11 +8,11 @@ rpm, motor authority; the Crazyflie 2.x values of
 (target, sampling time) it reads from the env's declared
 :class:`~rkmpc_bench.task.Task`, like every controller of the suite.
 
-It also stabilises data collection: :class:`HoverExploration` (built by
-:func:`perturbed_policy` or :func:`make_hover_exploration`) is a
-:data:`rkmpc_bench.data.Policy` that adds uniform noise to the PID action, so
-that recorded trajectories sample the hover region instead of a tumbling
-drone (ERRATA, "The quadrotor experiment, measured").
+It also stabilises data collection: with ``data.policy: {controller:
+pid-hover, noise: ...}`` the config wraps it in
+:class:`rkmpc_bench.data.ControllerExploration`, which adds uniform noise to
+the PID action, so that recorded trajectories sample the hover region instead
+of a tumbling drone (ERRATA, "The quadrotor experiment, measured").
 
 The parameter defaults are duplicated here rather than imported from the
 env module so that importing the controller needs no pybullet.
@@ -27,7 +27,7 @@ from rkmpc_bench.task import finite_scalar as _finite
 
 from .base import Controller, StepStats
 
-__all__ = ["PIDHover", "HoverExploration", "perturbed_policy", "make_hover_exploration"]
+__all__ = ["PIDHover"]
 
 # Crazyflie 2.x nominal parameters (the same values and sources as
 # rkmpc_bench.envs.quadrotor: MASS, ARM, KF, KM, INERTIA, GRAVITY).
@@ -310,84 +310,6 @@ class PIDHover(Controller):
         f = np.maximum(per_rotor + f_diff, 0.0)
         rpm = np.sqrt(f / self.kf)
         return np.clip((rpm / self.hover_rpm - 1.0) / self.authority, -1.0, 1.0)
-
-
-class HoverExploration:
-    """A data-collection policy: the PID action plus i.i.d. uniform noise on each motor.
-
-    Calling it as ``policy(obs, rng)`` (the :data:`rkmpc_bench.data.Policy`
-    signature) returns ``clip(pid.act(obs) + rng.uniform(-scale, scale, 4), -1, 1)``.
-
-    ``reset(obs, task)`` resets the wrapped controller (target, ``dt``,
-    integrator) and must be called before the first call and whenever the
-    task's target changes. :func:`rkmpc_bench.data.collect` does not tell a
-    policy when a trajectory starts; the policy is safe to use with it as
-    long as the controller keeps no state between steps, i.e. ``ki_z = 0``
-    (the default of :func:`make_hover_exploration`). With ``ki_z > 0`` call
-    ``reset`` at the start of each trajectory yourself.
-
-    Attributes
-    ----------
-    controller : PIDHover
-        The stabilising controller.
-    scale : float
-        Half-width of the uniform noise, in command units (``0 <= scale <= 2``).
-    """
-
-    def __init__(self, controller: PIDHover, scale: float):
-        if not isinstance(controller, PIDHover):
-            raise ValueError(f"controller: expected a PIDHover, got {type(controller).__name__}")
-        scale_f = _nonnegative(scale, "scale")
-        if scale_f > 2.0:
-            raise ValueError(f"scale: expected a number in [0, 2], got {scale!r}")
-        self.controller = controller
-        self.scale = scale_f
-
-    def reset(self, obs, task) -> None:
-        """Reset the wrapped controller for ``task`` (see the class docstring)."""
-        self.controller.reset(obs, task)
-
-    def __call__(self, obs, rng: np.random.Generator) -> np.ndarray:
-        action = self.controller.act(obs)
-        if self.scale > 0.0:
-            action = action + rng.uniform(-self.scale, self.scale, size=action.shape)
-        return np.clip(action, -1.0, 1.0)
-
-
-def perturbed_policy(controller: PIDHover, scale: float) -> HoverExploration:
-    """The PID action of ``controller`` plus uniform noise of half-width ``scale`` per motor.
-
-    The caller resets the controller (``controller.reset(obs, task)`` or the
-    returned policy's ``reset``) before use; see :class:`HoverExploration`.
-    """
-    return HoverExploration(controller, scale)
-
-
-def make_hover_exploration(task, scale: float, **pid_kwargs) -> HoverExploration:
-    """A ready-to-use exploration policy: a fresh :class:`PIDHover` reset for ``task``, plus noise.
-
-    Parameters
-    ----------
-    task : rkmpc_bench.task.Task
-        The env's declared task (``env.unwrapped.task``); the PID flies to its target.
-    scale : float
-        Half-width of the uniform noise on each motor command.
-    **pid_kwargs
-        :class:`PIDHover` parameters. ``ki_z`` defaults to 0 here, which makes
-        the policy memoryless and so safe across the trajectories of
-        :func:`rkmpc_bench.data.collect` (the ``authority`` must match the env's).
-
-    Example
-    -------
-    >>> env = gym.make("rkmpc_bench/Quadrotor-v0")               # doctest: +SKIP
-    >>> env.reset(seed=0)                                        # doctest: +SKIP
-    >>> policy = make_hover_exploration(env.unwrapped.task, 0.3)  # doctest: +SKIP
-    >>> data = collect(env, 5, 40, seed=0, policy=policy)         # doctest: +SKIP
-    """
-    pid_kwargs.setdefault("ki_z", 0.0)
-    controller = PIDHover(**pid_kwargs)
-    controller.reset(None, task)
-    return HoverExploration(controller, scale)
 
 
 def _rotation(roll: float, pitch: float, yaw: float) -> np.ndarray:

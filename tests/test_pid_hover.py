@@ -9,16 +9,13 @@ import pytest
 pytest.importorskip("pybullet")
 
 from rkmpc_bench import Controller  # noqa: E402
-from rkmpc_bench.controllers.pid_hover import (  # noqa: E402
-    HoverExploration,
-    PIDHover,
-    make_hover_exploration,
-    perturbed_policy,
-)
+from rkmpc_bench.controllers.pid_hover import PIDHover  # noqa: E402
 from rkmpc_bench.controllers.registry import resolve_controller  # noqa: E402
 from rkmpc_bench.data import collect  # noqa: E402
 from rkmpc_bench.envs import quadrotor as quad  # noqa: E402
 from rkmpc_bench.envs.quadrotor import QuadrotorEnv  # noqa: E402
+
+from _helpers_pid_hover import HoverExploration, make_hover_exploration, perturbed_policy  # noqa: E402
 
 
 def fly(env, controller, steps, options=None):

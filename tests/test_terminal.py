@@ -9,14 +9,13 @@ import rkmpc_bench  # noqa: F401
 from rkmpc_bench.controllers.rkmpc_paper import condition_14
 from rkmpc_bench.controllers.terminal import (
     TerminalEllipsoid,
-    check_invariance_samples,
-    hankel_shift_norm_bound,
     recheck_ellipsoid,
     robust_invariant_ellipsoid,
-    worst_case_error,
 )
 from rkmpc_bench.koopman import HankelLifting
 from rkmpc_bench import box_polytope
+
+from _helpers_terminal import check_invariance_samples, hankel_shift_norm_bound, worst_case_error
 
 REL = 1e-7      # invariance tolerance of the sampling checks (relative to the level 1)
 
