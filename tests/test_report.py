@@ -15,7 +15,7 @@ import yaml
 from gymnasium import spaces
 
 import rkmpc_bench  # noqa: F401  (registers the envs)
-from rkmpc_bench import report
+from rkmpc_bench import figures, report, report_tables
 from rkmpc_bench import load_config
 from rkmpc_bench.config import parse_experiment
 from rkmpc_bench.io import write_csv_atomic, write_metadata
@@ -390,7 +390,7 @@ def test_quadrotor_report(quad_dir):
     viol = dict(zip(summary["controller"], summary["violation_run_rate"]))
     assert viol == {"nominal-kmpc": 1.0, "rkmpc-paper": 0.0}
     info = report.task_info(report.load_results(quad_dir))
-    assert report._plot_states_for(info, info.state_names) == ["x", "y", "z", "roll", "pitch", "yaw"]
+    assert figures._plot_states_for(info, info.state_names) == ["x", "y", "z", "roll", "pitch", "yaw"]
     assert "Tube: the plan of `hover/rkmpc-paper/seed0` at step 0" in text
 
 
@@ -403,13 +403,13 @@ def test_unknown_env_still_reports(tmp_path):
 
 
 def test_paper_rows_for_the_quadrotor_and_rkmpc():
-    nominal = report._paper_ref("rkmpc_bench/Quadrotor-v0", "nominal-kmpc")
+    nominal = report_tables.paper_reference("rkmpc_bench/Quadrotor-v0", "nominal-kmpc")
     assert nominal[0] == (0.027, 0.036, 0.217)
-    robust = report._paper_ref("rkmpc_bench/Quadrotor-v0", "rkmpc")
+    robust = report_tables.paper_reference("rkmpc_bench/Quadrotor-v0", "rkmpc")
     assert robust[0] == (0.062, 0.079, 1.184) and "`rkmpc`" in robust[1]
-    assert report._paper_ref("rkmpc_bench/Duffing-v0", "rkmpc-paper")[0] == (0.012, 0.016, 0.324)
-    assert report._paper_ref("rkmpc_bench/Duffing-v0", "zero") is None
-    assert report._paper_ref("other/Env-v0", "rkmpc") is None
+    assert report_tables.paper_reference("rkmpc_bench/Duffing-v0", "rkmpc-paper")[0] == (0.012, 0.016, 0.324)
+    assert report_tables.paper_reference("rkmpc_bench/Duffing-v0", "zero") is None
+    assert report_tables.paper_reference("other/Env-v0", "rkmpc") is None
 
 
 # ----------------------------------------------------------------------------

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import rkmpc_bench  # noqa: F401  (registers the envs)
-from rkmpc_bench import report
+from rkmpc_bench import figures, report, report_data
 from rkmpc_bench.cli import main
 from rkmpc_bench import load_config
 from rkmpc_bench import run_experiment
@@ -153,8 +153,8 @@ def test_declared_units_label_the_axes():
     assert entry["state_units"] == ["rad", "rad/s"] and entry["input_units"] == ["N m"]
     record = {"format": 1, "written_by": "run", "env": "my:Pendulum-v0", "env_kwargs": {}, "scenarios": {"s": entry}}
     res = report.Results(path=None, config={}, steps=None, episodes=None, summary=None, plans=None, versions=None)
-    info = report._info_from_record(res, record)
-    assert report._unit(info, "theta") == "theta [rad]" and report._unit(info, "omega") == "omega [rad/s]"
+    info = report_data._info_from_record(res, record)
+    assert figures._unit(info, "theta") == "theta [rad]" and figures._unit(info, "omega") == "omega [rad/s]"
     with pytest.raises(ValueError, match="state_units"):
         Task(P, q, H, g, target=[0.0, 0.0], dt=0.05, state_names=("theta", "omega"), input_names=("tau",),
              state_units=("rad",))
