@@ -101,10 +101,6 @@ class StepStats:
     extra: dict = field(default_factory=dict)
     update_time_s: float = 0.0
 
-    @property
-    def used_fallback(self) -> bool:
-        return bool(self.fallback)
-
 
 class Controller(ABC):
     """Base class of every controller (see the module docstring)."""
