@@ -107,6 +107,7 @@ def _koopman_specs(exp):
 
 def bench_controllers(config: str, n_steps: int, seed: int) -> None:
     from rkmpc_bench import load_config
+    from rkmpc_bench.controllers.base import SOLVED_STATUSES
     from rkmpc_bench.data import collect
     from rkmpc_bench import make_env
 
@@ -145,7 +146,7 @@ def bench_controllers(config: str, n_steps: int, seed: int) -> None:
                 wall.append(time.perf_counter() - t0)
                 st = ctrl.last_stats
                 solver.append(st.solver_time_s)
-                solved += st.status in ("optimal", "optimal_inaccurate")
+                solved += st.status in SOLVED_STATUSES
                 fallback += bool(st.fallback)
                 obs, _, terminated, truncated, _ = env.step(np.asarray(u, dtype=float))
                 if terminated or truncated:

@@ -48,7 +48,7 @@ from __future__ import annotations
 import cvxpy as cp
 import numpy as np
 
-from .base import StepStats
+from .base import SOLVED_STATUSES, StepStats
 from .mpc import KoopmanMPC, assign, build_tracking_problem, matrix_sqrt
 from .tube import one_step_covered
 
@@ -78,7 +78,7 @@ def condition_14(A: np.ndarray, B: np.ndarray, L: float, solver: str = "CLARABEL
         prob.solve(solver=solver)
     except cp.SolverError:
         return float("inf"), None, "solver_error"
-    if prob.status not in ("optimal", "optimal_inaccurate") or K.value is None:
+    if prob.status not in SOLVED_STATUSES or K.value is None:
         return float("inf"), None, str(prob.status)
     Kv = K.value
     # re-evaluate in numpy: the reported value must not rest on solver tolerance

@@ -72,6 +72,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
+from .base import SOLVED_STATUSES
+
 __all__ = ["QPData", "ConeData", "SolverSettings", "SolveResult", "Solver", "make_solver", "SOLVERS",
            "OSQP_DEFAULTS", "INACCURATE_TOL", "max_residual", "qp_to_cone"]
 
@@ -89,7 +91,6 @@ OPTIMAL, OPTIMAL_INACCURATE = "optimal", "optimal_inaccurate"
 INFEASIBLE, INFEASIBLE_INACCURATE = "infeasible", "infeasible_inaccurate"
 UNBOUNDED, UNBOUNDED_INACCURATE = "unbounded", "unbounded_inaccurate"
 USER_LIMIT, SOLVER_ERROR = "user_limit", "solver_error"
-SOLUTION_PRESENT = (OPTIMAL, OPTIMAL_INACCURATE)
 
 #: DAQP exit flags (https://darnstrom.github.io/daqp/parameters; the map CVXPY uses).
 _DAQP_STATUS = {1: OPTIMAL, 2: OPTIMAL, -1: INFEASIBLE, -2: SOLVER_ERROR, -3: UNBOUNDED,
@@ -258,7 +259,7 @@ class Solver:
             with np.errstate(all="ignore"):
                 if not max_residual(data, res.x) <= INACCURATE_TOL:
                     res.status = "inaccurate_rejected"
-        if res.status not in SOLUTION_PRESENT:
+        if res.status not in SOLVED_STATUSES:
             res.x = None
             if res.status in (INFEASIBLE, INFEASIBLE_INACCURATE):
                 res.objective = float("inf")
@@ -303,7 +304,7 @@ class DAQPSolver(Solver):
                                       **self.settings.options)
         status = _DAQP_STATUS.get(int(flag), SOLVER_ERROR)
         t = float(info["setup_time"]) + float(info["solve_time"])
-        x = np.array(x, dtype=float) if status in SOLUTION_PRESENT else None
+        x = np.array(x, dtype=float) if status in SOLVED_STATUSES else None
         obj = _objective(H, f, data.c0, x) if x is not None else float("nan")
         return SolveResult(status, x, obj, t, {"setup_time": float(info["setup_time"]),
                                                "solve_time": float(info["solve_time"]),
@@ -399,7 +400,7 @@ class OSQPSolver(Solver):
         res = solver.solve(raise_error=False)
         inf = res.info
         status = _OSQP_STATUS.get(int(inf.status_val), SOLVER_ERROR)
-        x = np.array(res.x, dtype=float) if status in SOLUTION_PRESENT else None
+        x = np.array(res.x, dtype=float) if status in SOLVED_STATUSES else None
         self.last_y = np.array(res.y, dtype=float) if x is not None else None
         obj = _objective(data.H, data.f, data.c0, x) if x is not None else float("nan")
         return SolveResult(status, x, obj, float(inf.run_time),
@@ -450,7 +451,7 @@ class ClarabelSolver(Solver):
                 self._solver, self._key = solver, key
         res = solver.solve()
         status = _CLARABEL_STATUS.get(str(res.status), SOLVER_ERROR)
-        x = np.array(res.x, dtype=float) if status in SOLUTION_PRESENT else None
+        x = np.array(res.x, dtype=float) if status in SOLVED_STATUSES else None
         obj = _objective(cd.P, cd.q, cd.c0, x) if x is not None else float("nan")
         return SolveResult(status, x, obj, float(res.solve_time),
                            {"iterations": int(res.iterations), "time_includes_first_setup": bool(reused)})
@@ -521,7 +522,7 @@ class ECOSSolver(Solver):
         info = sol["info"]
         timing = info["timing"]
         status = _ECOS_STATUS.get(int(info["exitFlag"]), SOLVER_ERROR)
-        x = np.array(sol["x"][:n], dtype=float) if status in SOLUTION_PRESENT else None
+        x = np.array(sol["x"][:n], dtype=float) if status in SOLVED_STATUSES else None
         obj = _objective(cd.P, cd.q, cd.c0, x) if x is not None else float("nan")
         return SolveResult(status, x, obj, float(timing["tsetup"]) + float(timing["tsolve"]),
                            {"setup_time": float(timing["tsetup"]), "solve_time": float(timing["tsolve"]),

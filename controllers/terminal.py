@@ -42,15 +42,16 @@ from dataclasses import dataclass, field
 import cvxpy as cp
 import numpy as np
 
+from .base import SOLVED_STATUSES
+
 __all__ = [
     "TerminalEllipsoid",
     "robust_invariant_ellipsoid",
     "recheck_ellipsoid",
 ]
 
-_SOLVED = ("optimal", "optimal_inaccurate")
-_DEFINITE = ("optimal", "optimal_inaccurate", "infeasible", "infeasible_inaccurate", "unbounded",
-             "unbounded_inaccurate")
+#: Statuses that are a verdict (solved, infeasible or unbounded), not a failure to decide.
+_DEFINITE = SOLVED_STATUSES | {"infeasible", "infeasible_inaccurate", "unbounded", "unbounded_inaccurate"}
 _GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
 #: default cap ``P^{-1} <= _CAP_FACTOR r_max^2 I``: semi-axes at most 10x the largest state-constraint radius
 _CAP_FACTOR = 100.0
@@ -503,7 +504,7 @@ def robust_invariant_ellipsoid(A, B, E, L, Ps, qs, H, g, C, x_st, u_st, tau_grid
         rec = {"tau": float(tau_val), "status": status, "solver": used, "seconds": secs,
                "log_det_Q": -np.inf, "recheck": None, "s_max_eig": float("nan")}
         info["candidates"].append(rec)
-        if status not in _SOLVED or sdp.Q.value is None:
+        if status not in SOLVED_STATUSES or sdp.Q.value is None:
             return -np.inf
         Q = _sym(np.asarray(sdp.Q.value))
         Y = np.asarray(sdp.Y.value)
@@ -547,14 +548,14 @@ def robust_invariant_ellipsoid(A, B, E, L, Ps, qs, H, g, C, x_st, u_st, tau_grid
                     st2, used2, secs2 = tsdp.solve(fallback, None)
                     info["n_sdp"] += 1
                     secs += secs2
-                    if st2 in _SOLVED or st2 == "infeasible":
+                    if st2 in SOLVED_STATUSES or st2 == "infeasible":
                         st, used = st2, used2
                 info["tau_min_status"], info["tau_min_seconds"] = st, secs
                 if st in ("infeasible", "infeasible_inaccurate"):
                     return _fail(f"infeasible: no (P, K, tau) satisfies the robust-invariance LMI together with "
                                  f"the constraints for any tau (min-tau SDP: {st}, {used}); L = {L:g} is too "
                                  f"large for this model and constraint set")
-                if st in _SOLVED and tsdp.tau_var.value is not None and tsdp.tau_var.value > 0:
+                if st in SOLVED_STATUSES and tsdp.tau_var.value is not None and tsdp.tau_var.value > 0:
                     tau_min = float(tsdp.tau_var.value)
                     log_lo, log_hi = math.log(tau_min) + 1e-3, math.log(tau_min * grid_span)
                 else:

@@ -70,6 +70,8 @@ import cvxpy as cp
 import numpy as np
 import pandas as pd
 
+from rkmpc_bench.controllers.base import SOLVED_STATUSES
+
 __all__ = ["run_bench", "add_cli", "GOALS", "rebuild_problem", "check_goals", "format_table"]
 
 #: Targets the figures are reported against (the latency is the wall time around ``act``).
@@ -91,8 +93,6 @@ EXTRA_CONTROLLERS = (
     ("rkmpc-qp", "rkmpc-qp", {"solver": "OSQP", "solver_options": {}}),
     ("rkmpc-qp-daqp", "rkmpc-qp", {"solver": "DAQP", "solver_options": {}}),
 )
-
-_SOLVED = ("optimal", "optimal_inaccurate")
 
 
 # --------------------------------------------------------------------------- baseline
@@ -280,7 +280,7 @@ def _episode(env, controller, scenario, seed, n_steps, baseline: bool):
                 b_solver += bt if np.isfinite(bt) else 0.0
                 # the same outcome: both solved, or both unsolved (under an iteration budget 'user_limit'
                 # and 'infeasible' both mean "next layer")
-                agree &= (st == status) or ((st in _SOLVED) == (status in _SOLVED))
+                agree &= (st == status) or ((st in SOLVED_STATUSES) == (status in SOLVED_STATUSES))
                 ub = _input_variable(controller, problem)
                 # compared where both solved (an iterate cut off at an iteration limit is no answer)
                 if status == st == "optimal" and u is not None and ub is not None and ub.value is not None:

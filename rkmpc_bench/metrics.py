@@ -21,6 +21,8 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from rkmpc_bench.controllers.base import SOLVED_STATUSES
+
 __all__ = ["episode_metrics", "summarize", "TIMING_COLUMNS", "wilson_interval", "cvar", "failures", "tracking_cost",
            "tube_metrics", "certified_metrics", "timing_metrics", "apply_certificates", "warning_counts"]
 
@@ -81,7 +83,7 @@ def episode_metrics(steps: pd.DataFrame, violation_tol: float, reach_tol: float,
         "solver_time_max_s": float(np.nanmax(solv)) if solv.size and np.any(np.isfinite(solv)) else float("nan"),
         # the online learning part of the step (StepStats.update_time_s); NaN for tables without the column
         **timing_metrics(acted, dt, deadline_fraction),
-        "infeasible_steps": int((~acted["status"].isin(["optimal", "optimal_inaccurate"])).sum()),
+        "infeasible_steps": int((~acted["status"].isin(SOLVED_STATUSES)).sum()),
         "fallback_steps": int(acted["fallback"].astype(bool).sum()),
         **certified_metrics(steps, violation_tol),
         **tube_metrics(steps),
