@@ -4,7 +4,7 @@
 not a data-driven controller: it learns nothing from data and instead knows
 the nominal vehicle parameters (mass, arm, rotor coefficients, inertia, hover
 rpm, motor authority; the Crazyflie 2.x values of
-:mod:`rkmpc_bench.envs.quadrotor` by default). Everything about the episode
+:mod:`rkmpc_bench.envs.crazyflie` by default). Everything about the episode
 (target, sampling time) it reads from the env's declared
 :class:`~rkmpc_bench.task.Task`, like every controller of the suite.
 
@@ -14,8 +14,9 @@ pid-hover, noise: ...}`` the config wraps it in
 the PID action, so that recorded trajectories sample the hover region instead
 of a tumbling drone (ERRATA, "The quadrotor experiment, measured").
 
-The parameter defaults are duplicated here rather than imported from the
-env module so that importing the controller needs no pybullet.
+The parameter defaults come from :mod:`rkmpc_bench.envs.crazyflie`, the
+module the env takes them from too; it needs no pybullet, so neither does
+importing the controller.
 """
 from __future__ import annotations
 
@@ -23,24 +24,14 @@ import math
 
 import numpy as np
 
+from rkmpc_bench.envs.crazyflie import ARM, GRAVITY, INERTIA, KF, KM, MASS, STATE_NAMES, THRUST_TO_WEIGHT
 from rkmpc_bench.task import finite_scalar as _finite
 
 from .base import Controller, StepStats
 
 __all__ = ["PIDHover"]
 
-# Crazyflie 2.x nominal parameters (the same values and sources as
-# rkmpc_bench.envs.quadrotor: MASS, ARM, KF, KM, INERTIA, GRAVITY).
-_MASS = 0.027  # kg
-_ARM = 0.0397  # m, centre of mass to rotor axis
-_KF = 3.16e-10  # N/rpm^2
-_KM = 7.94e-12  # N m/rpm^2
-_INERTIA = (1.4e-5, 1.4e-5, 2.17e-5)  # kg m^2
-_GRAVITY = 9.81  # m/s^2
-_THRUST_TO_WEIGHT = 2.25
-
-_STATE_NAMES = ("x", "y", "z", "roll", "pitch", "yaw", "vx", "vy", "vz", "wx", "wy", "wz")
-_N_STATES = len(_STATE_NAMES)
+_N_STATES = len(STATE_NAMES)
 _N_MOTORS = 4
 _TWO_PI = 2.0 * math.pi
 
@@ -152,12 +143,12 @@ class PIDHover(Controller):
         max_accel_z: float = 3.0,
         i_limit_z: float = 1.0,
         i_band_z: float = 0.5,
-        mass: float = _MASS,
-        arm: float = _ARM,
-        kf: float = _KF,
-        km: float = _KM,
-        inertia=_INERTIA,
-        gravity: float = _GRAVITY,
+        mass: float = MASS,
+        arm: float = ARM,
+        kf: float = KF,
+        km: float = KM,
+        inertia=INERTIA,
+        gravity: float = GRAVITY,
         hover_rpm: float | None = None,
         max_rpm: float | None = None,
         authority: float = 0.2,
@@ -187,7 +178,7 @@ class PIDHover(Controller):
             if hover_rpm is None else _positive(hover_rpm, "hover_rpm")
         )
         self.max_rpm = (
-            math.sqrt(_THRUST_TO_WEIGHT) * self.hover_rpm if max_rpm is None else _positive(max_rpm, "max_rpm")
+            math.sqrt(THRUST_TO_WEIGHT) * self.hover_rpm if max_rpm is None else _positive(max_rpm, "max_rpm")
         )
 
         d = self.arm / math.sqrt(2.0)
@@ -235,9 +226,9 @@ class PIDHover(Controller):
             raise ValueError(
                 f"task: PIDHover needs the quadrotor's 12 states and 4 motors, got {task.n} and {task.m}"
             )
-        if tuple(task.state_names) != _STATE_NAMES:
+        if tuple(task.state_names) != STATE_NAMES:
             raise ValueError(
-                f"task.state_names: PIDHover needs the quadrotor's layout {_STATE_NAMES}, got {tuple(task.state_names)}"
+                f"task.state_names: PIDHover needs the quadrotor's layout {STATE_NAMES}, got {tuple(task.state_names)}"
             )
 
     def act(self, obs) -> np.ndarray:
