@@ -25,7 +25,7 @@ import math
 import numpy as np
 
 from rkmpc_bench.envs.crazyflie import ARM, GRAVITY, INERTIA, KF, KM, MASS, STATE_NAMES, THRUST_TO_WEIGHT
-from rkmpc_bench.task import finite_scalar as _finite
+from rkmpc_bench.validation import nonnegative_scalar, positive_scalar
 
 from .base import Controller, StepStats
 
@@ -157,11 +157,11 @@ class PIDHover(Controller):
         gains = dict(kp_xy=kp_xy, kv_xy=kv_xy, kp_z=kp_z, kv_z=kv_z, ki_z=ki_z, kp_att=kp_att,
                      kd_att=kd_att, kp_yaw=kp_yaw, kd_yaw=kd_yaw, i_limit_z=i_limit_z, i_band_z=i_band_z)
         for key, value in gains.items():
-            setattr(self, key, _nonnegative(value, key))
+            setattr(self, key, nonnegative_scalar(value, key))
         positives = dict(max_speed_xy=max_speed_xy, max_speed_z=max_speed_z, max_tilt=max_tilt, max_accel_z=max_accel_z, mass=mass, arm=arm, kf=kf, km=km,
                          gravity=gravity, authority=authority)
         for key, value in positives.items():
-            setattr(self, key, _positive(value, key))
+            setattr(self, key, positive_scalar(value, key))
         if self.max_tilt >= math.pi / 2:
             raise ValueError(f"max_tilt: must be below pi/2 rad, got {max_tilt!r}")
         if self.authority > 1.0:
@@ -175,10 +175,10 @@ class PIDHover(Controller):
         self.inertia = inertia_arr
         self.hover_rpm = (
             math.sqrt(self.mass * self.gravity / (4.0 * self.kf))
-            if hover_rpm is None else _positive(hover_rpm, "hover_rpm")
+            if hover_rpm is None else positive_scalar(hover_rpm, "hover_rpm")
         )
         self.max_rpm = (
-            math.sqrt(THRUST_TO_WEIGHT) * self.hover_rpm if max_rpm is None else _positive(max_rpm, "max_rpm")
+            math.sqrt(THRUST_TO_WEIGHT) * self.hover_rpm if max_rpm is None else positive_scalar(max_rpm, "max_rpm")
         )
 
         d = self.arm / math.sqrt(2.0)
@@ -317,18 +317,3 @@ def _rotation(roll: float, pitch: float, yaw: float) -> np.ndarray:
 
 def _clip(value: float, limit: float) -> float:
     return min(max(value, -limit), limit)
-
-
-
-def _positive(value, name: str) -> float:
-    out = _finite(value, name)
-    if out <= 0:
-        raise ValueError(f"{name}: expected a positive number, got {value!r}")
-    return out
-
-
-def _nonnegative(value, name: str) -> float:
-    out = _finite(value, name)
-    if out < 0:
-        raise ValueError(f"{name}: expected a nonnegative number, got {value!r}")
-    return out

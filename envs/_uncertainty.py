@@ -51,7 +51,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from rkmpc_bench.task import finite_scalar as _number
+from rkmpc_bench.validation import finite_scalar
 
 __all__ = ["Uncertainty", "UNCERTAINTY_OPTIONS"]
 
@@ -147,10 +147,10 @@ class Uncertainty:
             if "value" not in value:
                 raise ValueError(f"{name}: missing key 'value' in {dict(value)!r}")
             d = _vector(value["value"], self.n_inputs, f"{name}.value", nonnegative=False)
-            start = _number(value.get("start", 0.0), f"{name}.start", minimum=0.0)
+            start = finite_scalar(value.get("start", 0.0), f"{name}.start", minimum=0.0)
             end = value.get("end")
             if end is not None:
-                end = _number(end, f"{name}.end")
+                end = finite_scalar(end, f"{name}.end")
                 if end <= start:
                     raise ValueError(f"{name}.end: must exceed start = {start:g}, got {end!r}")
         else:
@@ -170,9 +170,9 @@ class Uncertainty:
         self.drift = {
             "param": str(param),
             "nominal": self.nominal[param],
-            "value": _number(value["value"], f"{name}.value"),
-            "start": _number(value.get("start", 0.0), f"{name}.start", minimum=0.0),
-            "duration": _number(value.get("duration", 0.0), f"{name}.duration", minimum=0.0),
+            "value": finite_scalar(value["value"], f"{name}.value"),
+            "start": finite_scalar(value.get("start", 0.0), f"{name}.start", minimum=0.0),
+            "duration": finite_scalar(value.get("duration", 0.0), f"{name}.duration", minimum=0.0),
         }
 
     # ----------------------------------------------------------- queries

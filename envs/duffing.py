@@ -17,9 +17,9 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from rkmpc_bench.task import Task, as_finite_vector, box_bounds, box_polytope, reset_options
-from rkmpc_bench.task import finite_scalar as _finite_scalar
+from rkmpc_bench.task import Task, box_polytope
 from rkmpc_bench.true_model import TrueModel
+from rkmpc_bench.validation import as_finite_vector, box_bounds, finite_scalar, reset_options
 
 from ._uncertainty import Uncertainty
 
@@ -120,14 +120,14 @@ class PlanarSystemEnv(gym.Env):
         parameter_drift=None,
     ) -> None:
         """Validate the common constructor arguments and build spaces and task."""
-        self.dt = _finite_scalar(dt, "dt")
+        self.dt = finite_scalar(dt, "dt")
         if self.dt <= 0:
             raise ValueError(f"dt: sampling time must be positive, got {dt!r}")
         if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
             raise ValueError(f"substeps: expected a positive integer, got {substeps!r}")
         self.substeps = int(substeps)
         scale_name = self.INPUT_SCALE_NAME
-        scale = _finite_scalar(input_scale, scale_name)
+        scale = finite_scalar(input_scale, scale_name)
         if scale <= 0:
             raise ValueError(f"{scale_name}: expected a positive number, got {input_scale!r}")
         setattr(self, scale_name, scale)  # a plain attribute: ``max_force`` of Duffing, ...
@@ -785,9 +785,9 @@ class DuffingEnv(PlanarSystemEnv):
         parameter_drift=None,
     ):
         super().__init__()
-        self.a = _finite_scalar(a, "a")
-        self.b = _finite_scalar(b, "b")
-        self.d = _finite_scalar(d, "d")
+        self.a = finite_scalar(a, "a")
+        self.b = finite_scalar(b, "b")
+        self.d = finite_scalar(d, "d")
         self._setup(
             dt=dt,
             substeps=substeps,

@@ -19,9 +19,9 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from rkmpc_bench.task import Task, as_finite_vector, box_bounds, box_polytope, reset_options
-from rkmpc_bench.task import finite_scalar as _finite_scalar
+from rkmpc_bench.task import Task, box_polytope
 from rkmpc_bench.true_model import TrueModel
+from rkmpc_bench.validation import as_finite_vector, box_bounds, finite_scalar, reset_options
 
 from .crazyflie import (ARM, GRAVITY, HOVER_RPM, INERTIA, KF, KM, MASS, MAX_RPM, ROTOR_POSITIONS, STATE_NAMES,
                         THRUST_TO_WEIGHT, YAW_SIGNS)
@@ -394,7 +394,7 @@ class QuadrotorEnv(gym.Env):
         self.substeps = self.physics_hz // self.control_hz
         self.dt = 1.0 / self.control_hz
 
-        self.authority = _finite_scalar(authority, "authority")
+        self.authority = finite_scalar(authority, "authority")
         if not (0.0 < self.authority <= 1.0):
             raise ValueError(f"authority: expected a number in (0, 1], got {authority!r}")
 

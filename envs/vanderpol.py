@@ -11,7 +11,9 @@ from typing import Sequence
 
 import numpy as np
 
-from .duffing import PlanarSystemEnv, _finite_scalar
+from rkmpc_bench.validation import finite_scalar
+
+from .duffing import PlanarSystemEnv
 
 __all__ = ["VanDerPolEnv"]
 
@@ -230,10 +232,10 @@ class VanDerPolEnv(PlanarSystemEnv):
         parameter_drift=None,
     ):
         super().__init__()
-        self.alpha = _finite_scalar(alpha, "alpha")
-        self.beta = _finite_scalar(beta, "beta")
-        self.mu = _finite_scalar(mu, "mu")
-        self.gamma = _finite_scalar(gamma, "gamma")
+        self.alpha = finite_scalar(alpha, "alpha")
+        self.beta = finite_scalar(beta, "beta")
+        self.mu = finite_scalar(mu, "mu")
+        self.gamma = finite_scalar(gamma, "gamma")
         self._setup(
             dt=dt,
             substeps=substeps,

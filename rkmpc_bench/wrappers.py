@@ -86,8 +86,9 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from .task import Task, as_finite_vector, box_polytope
+from .task import Task, box_polytope
 from .true_model import TrueModel
+from .validation import as_finite_vector
 
 __all__ = [
     "TaskWrapper",

@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from rkmpc_bench.controllers.pid_hover import PIDHover, _nonnegative
+from rkmpc_bench.controllers.pid_hover import PIDHover
+from rkmpc_bench.validation import nonnegative_scalar
 
 __all__ = ["HoverExploration", "perturbed_policy", "make_hover_exploration"]
 
@@ -39,7 +40,7 @@ class HoverExploration:
     def __init__(self, controller: PIDHover, scale: float):
         if not isinstance(controller, PIDHover):
             raise ValueError(f"controller: expected a PIDHover, got {type(controller).__name__}")
-        scale_f = _nonnegative(scale, "scale")
+        scale_f = nonnegative_scalar(scale, "scale")
         if scale_f > 2.0:
             raise ValueError(f"scale: expected a number in [0, 2], got {scale!r}")
         self.controller = controller
