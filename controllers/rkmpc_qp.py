@@ -111,6 +111,7 @@ from __future__ import annotations
 import cvxpy as cp
 import numpy as np
 
+from .mpc import solve_problem
 from .rkmpc import RobustKoopmanMPC
 
 __all__ = ["QPRobustKoopmanMPC", "norm_factor"]
@@ -263,8 +264,6 @@ class QPRobustKoopmanMPC(RobustKoopmanMPC):
         solver, options = self._solver_for(problem)
         if solver == "OSQP":
             options = {**options, "warm_start": self.warm_start != "none"}
-        from .mpc import solve_problem
-
         return solve_problem(problem, solver, options)
 
     def _before_solve(self, lp, psi) -> None:

@@ -48,6 +48,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .data import Dataset
 from .lifting import HISTORY_OPTIONS, HankelLifting, check_history
 from .lipschitz import LipschitzPool, lipschitz_lower_bound
 from .regression import check_ridge, lifted_transitions, regularised_condition_number, ridge_least_squares
@@ -515,8 +516,6 @@ def validated_lipschitz(dataset, d_x: int, d_u: int, ridge: float, history: str 
     base = KoopmanModel(d_x=d_x, d_u=d_u, ridge=ridge, history=history, relative=relative).fit(dataset)
     if len(trajs) < 2:
         return float(base.lipschitz_lower_bound())
-    from rkmpc_bench.data import Dataset
-
     best = 0.0
     for k in range(len(trajs)):
         rest = Dataset(tuple(t for i, t in enumerate(trajs) if i != k), dataset.task)
@@ -542,8 +541,6 @@ def heldout_prediction_errors(dataset, lifting: "HankelLifting", ridge: float, h
     trajs = dataset.trajectories
     if len(trajs) < 2:
         return {"heldout_1step": float("nan"), "heldout_Tstep": float("nan")}
-    from rkmpc_bench.data import Dataset
-
     one, multi = [], []
     for k in range(len(trajs)):
         rest = Dataset(tuple(t for i, t in enumerate(trajs) if i != k), dataset.task)
