@@ -10,9 +10,16 @@ __all__ = ["ZeroInput"]
 
 
 class ZeroInput(Controller):
-    """Applies the Chebyshev centre of the input set (0 for a symmetric box) at every step.
+    """Applies one constant input at every step: the Chebyshev centre of the input set ``H u <= g``.
 
-    It learns nothing; it shows what the uncontrolled (open-loop) system does.
+    The input is computed at ``reset`` by :func:`~rkmpc_bench.controllers.mpc.chebyshev_center`,
+    the centre of the largest ball inside the input set as the LP solver
+    (HiGHS) returns it. For a box with equal side lengths that is the box's
+    centre (``0`` for ``[-a, a]^m``); every env shipped with the suite has
+    such a box (a 1-D input, or the quadrotor's ``[-1, 1]^4``). For a box with unequal sides the largest ball is not unique and the
+    point returned need not be the box's centre: for ``[-1, 1] x [-5, 5]``
+    it is ``(0, 4)``. The controller learns nothing and uses no feedback:
+    it shows the system under a constant input.
     """
 
     name = "zero"

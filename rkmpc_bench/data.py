@@ -137,11 +137,14 @@ def collect(
     Parameters
     ----------
     env : gymnasium.Env
-        Any env whose ``unwrapped.task`` is a :class:`Task`.
+        Any env that declares a :class:`Task` (read with
+        ``env.get_wrapper_attr("task")`` after each reset).
     n_trajectories, steps : int
         How many trajectories, and how many transitions each (``N_D`` = product).
     seed : int
-        Seeds the env (``reset(seed=seed + k)``) and the policy's generator.
+        Trajectory ``k`` starts with ``env.reset(seed=1000 * seed + k)``; the
+        policy's generator is ``numpy.random.default_rng(seed)``, shared by
+        all trajectories.
     policy : callable ``(obs, rng) -> action``, optional
         Defaults to i.i.d. uniform inputs on the action Box, shrunk about its
         centre by ``action_scale``. If it has a ``reset(obs, task)`` method, it

@@ -7,7 +7,11 @@ equal data. Each (scenario, seed, controller) is one episode
 (:func:`run_episode`). Failures are data: an exception inside ``fit`` or an
 episode is recorded in ``episodes.csv`` (column ``error``) and the run goes on.
 
-Tables (the documented schema, see README):
+The files of a results folder (the tables' schema is documented in the
+README): four tables, ``steps.csv``, ``episodes.csv``, ``summary.csv`` and
+``plans.csv``, with ``task.json``, ``config.yaml`` and ``versions.json`` beside
+them; ``scenarios.csv`` and ``certificates.json`` when the scenarios are
+certified, ``report.md`` and ``figures/`` when a report is asked for.
 
 * ``steps.csv``: one row per time ``t = 0..T`` of every episode: the state
   ``x_t`` (columns named after the task's state names), the action ``u_t``
@@ -29,7 +33,12 @@ Tables (the documented schema, see README):
   constraint ``i`` (row ``i`` of ``P``), for the tube figure of the report;
 * ``task.json``: every scenario's declared task (``P, q, H, g``, target,
   ``dt``, names, units, uncertainty; :mod:`rkmpc_bench.taskfile`), so the
-  folder can be read without the env.
+  folder can be read without the env;
+* ``config.yaml``: the resolved config, with what the run was (``run``:
+  kind, partial, episodes); ``versions.json``: Python, platform, CPU and the
+  package versions (:func:`rkmpc_bench.io.write_metadata`);
+* ``scenarios.csv`` and ``certificates.json``: the scenario certificates
+  under the true model (:func:`rkmpc_bench.certify.write_scenarios`).
 """
 from __future__ import annotations
 

@@ -28,14 +28,16 @@ reward and the termination flags are the inner env's, unchanged.
 
 Where the task lives
 --------------------
-The wrapper has a ``task`` property. The suite's runner, data collection and
-config validation currently read ``env.unwrapped.task``, which reaches the
-*innermost* env and so skips every wrapper. For them, the wrapper also
-publishes its task as the attribute ``task`` of the inner env's ``unwrapped``
-(refreshed at every reset, as the target may change) -- but only when that env
-declares no task of its own (``expose_task="auto"``, the default). Readers
-that use ``env.get_wrapper_attr("task")`` find the outermost declared task
-without any of this (``expose_task=False``).
+The wrapper has a ``task`` property. The suite itself (the runner, data
+collection, config validation, the certificates and ``task.json``) reads the
+task with ``env.get_wrapper_attr("task")``, which finds the outermost declared
+task, so it sees the wrapper's task whatever ``expose_task`` says. For readers
+that look at ``env.unwrapped.task`` instead (which reaches the *innermost* env
+and so skips every wrapper), the wrapper also publishes its task as the
+attribute ``task`` of the inner env's ``unwrapped`` (refreshed at every reset,
+as the target may change) -- but only when that env declares no task of its
+own (``expose_task="auto"``, the default); ``expose_task=False`` never
+publishes it.
 
 Example: gymnasium's Pendulum with a rate constraint
 ----------------------------------------------------

@@ -23,11 +23,11 @@ class HoverExploration:
 
     ``reset(obs, task)`` resets the wrapped controller (target, ``dt``,
     integrator) and must be called before the first call and whenever the
-    task's target changes. :func:`rkmpc_bench.data.collect` does not tell a
-    policy when a trajectory starts; the policy is safe to use with it as
-    long as the controller keeps no state between steps, i.e. ``ki_z = 0``
-    (the default of :func:`make_hover_exploration`). With ``ki_z > 0`` call
-    ``reset`` at the start of each trajectory yourself.
+    task's target changes. :func:`rkmpc_bench.data.collect` calls it at the
+    start of every trajectory (it calls ``policy.reset(obs, task)`` on any
+    policy that has one), so the integrator of a controller with ``ki_z > 0``
+    starts from zero in each trajectory; used outside ``collect``, call it
+    yourself.
 
     Attributes
     ----------
@@ -77,8 +77,8 @@ def make_hover_exploration(task, scale: float, **pid_kwargs) -> HoverExploration
         Half-width of the uniform noise on each motor command.
     **pid_kwargs
         :class:`PIDHover` parameters. ``ki_z`` defaults to 0 here, which makes
-        the policy memoryless and so safe across the trajectories of
-        :func:`rkmpc_bench.data.collect` (the ``authority`` must match the env's).
+        the policy memoryless between calls to ``reset`` (the ``authority``
+        must match the env's).
 
     Example
     -------

@@ -183,7 +183,7 @@ def test_perturbed_policy_rejects_bad_scales(scale):
 def test_hover_exploration_collects_upright_data(env):
     env.reset()
     policy = make_hover_exploration(env.task, 0.1)
-    assert policy.controller.ki_z == 0.0  # memoryless: safe across collect's trajectories
+    assert policy.controller.ki_z == 0.0  # memoryless between resets (collect resets it per trajectory)
     data = collect(env, 5, 40, seed=0, policy=policy)
     assert data.n_transitions == 200
     states = np.concatenate([tr.states for tr in data.trajectories])
