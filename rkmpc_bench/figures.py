@@ -312,7 +312,7 @@ def fig_solve_times(res, info, timing: pd.DataFrame, out: Path, colors, names: d
         return None
     fig, axes = plt.subplots(1, 2, figsize=(11.0, 5.0), sharey=True)
     dropped = False
-    for ax, col, title in ((axes[0], "wall_time_s", "wall time per step (around act)"),
+    for ax, col, title in ((axes[0], "wall_time_s", "latency per step (around act)"),
                            (axes[1], "solver_time_s", "solver time per step (solver-reported)")):
         data, pos_ok = [], []
         for c in ctrls:

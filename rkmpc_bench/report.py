@@ -183,8 +183,11 @@ def write_report(results_dir) -> Path:
     else:
         md += [timing_md(timing), "",
                "Per control step, over every acted step of every run and scenario (the final row of each "
-               "episode, which has no action, is excluded). Wall time is measured by the runner around "
-               "`act` (problem update + solve + fallbacks); solver time is what the solver reports. "
+               "episode, which has no action, is excluded). Latency is measured by the runner around "
+               "`act` (measurement to input: problem data, solve, fallbacks); solver time is what the solver "
+               "reports; the update is the learning from the last transition, timed around `observe` after the "
+               "previous input was applied, and the cycle is update + latency, what must fit in the sampling "
+               "time (`deadline_miss_rate` in episodes.csv and summary.csv). "
                "The paper's Table I reports min / mean / max compute time per MPC iteration in seconds on an "
                "Intel i7-10510 laptop with CVXPY + ECOS; it is shown here converted to ms, beside the "
                "controllers that implement the same method (`nominal-kmpc` -> Nominal MPC; `rkmpc-paper` and "

@@ -81,6 +81,11 @@ def _fmt_triple(a, b, c) -> str:
     return f"{fmt(a)} / {fmt(b)} / {fmt(c)}"
 
 
+def _fmt_pair(a, b) -> str:
+    """``a / b``, or a dash when neither is known (a folder written before the column existed)."""
+    return "—" if not (np.isfinite(a) or np.isfinite(b)) else f"{fmt(a)} / {fmt(b)}"
+
+
 def md_cell(text: str) -> str:
     """Escape a string for a markdown table cell."""
     return str(text).replace("|", "\\|").replace("\n", " ")
@@ -104,7 +109,12 @@ def paper_reference(env_id: str, controller_name: str):
 
 
 def timing_table(res: Results, names: dict) -> pd.DataFrame:
-    """min / mean / max of per-step wall and solver time in ms per env x controller (from steps.csv)."""
+    """min / mean / max of per-step latency and solver time, mean / max of update and cycle, in ms (steps.csv).
+
+    Latency is ``wall_time_s`` (around ``act``), the update ``update_time_s``
+    (around ``observe``, the learning from the last transition), the cycle
+    their sum per step. Folders without ``update_time_s`` give NaN there.
+    """
     acted = acted_steps(res.steps)
     rows = []
     if acted.empty:
@@ -113,6 +123,10 @@ def timing_table(res: Results, names: dict) -> pd.DataFrame:
         wall = 1e3 * g["wall_time_s"].to_numpy(float)
         solv = 1e3 * pd.to_numeric(g["solver_time_s"], errors="coerce").to_numpy(float)
         solv = solv[np.isfinite(solv)]
+        upd = (1e3 * pd.to_numeric(g["update_time_s"], errors="coerce").to_numpy(float)
+               if "update_time_s" in g else np.full(len(g), np.nan))
+        cycle = wall + np.nan_to_num(upd, nan=0.0)
+        has_upd = bool(np.isfinite(upd).any())
         ref = paper_reference(str(env), names.get(str(ctrl), str(ctrl)))
         rows.append({
             "env": env, "controller": ctrl, "steps": len(g),
@@ -120,6 +134,10 @@ def timing_table(res: Results, names: dict) -> pd.DataFrame:
             "solver_min_ms": solv.min() if solv.size else np.nan,
             "solver_mean_ms": solv.mean() if solv.size else np.nan,
             "solver_max_ms": solv.max() if solv.size else np.nan,
+            "update_mean_ms": float(np.nanmean(upd)) if has_upd else np.nan,
+            "update_max_ms": float(np.nanmax(upd)) if has_upd else np.nan,
+            "cycle_mean_ms": cycle.mean() if has_upd else np.nan,
+            "cycle_max_ms": cycle.max() if has_upd else np.nan,
             "paper_min_ms": 1e3 * ref[0][0] if ref else np.nan,
             "paper_mean_ms": 1e3 * ref[0][1] if ref else np.nan,
             "paper_max_ms": 1e3 * ref[0][2] if ref else np.nan,
@@ -129,14 +147,16 @@ def timing_table(res: Results, names: dict) -> pd.DataFrame:
 
 
 def timing_md(tab: pd.DataFrame) -> str:
-    header = ["env", "controller", "steps", "wall time ms (min / mean / max)",
-              "solver time ms (min / mean / max)", "paper ms (min / mean / max)", "paper row"]
+    header = ["env", "controller", "steps", "latency ms (min / mean / max)",
+              "solver time ms (min / mean / max)", "update ms (mean / max)", "cycle ms (mean / max)",
+              "paper ms (min / mean / max)", "paper row"]
     rows = []
     for _, r in tab.iterrows():
         paper = _fmt_triple(r.paper_min_ms, r.paper_mean_ms, r.paper_max_ms) if r.paper_ref else "—"
         rows.append([md_cell(r.env), md_cell(r.controller), _fmt_int(r.steps),
                      _fmt_triple(r.wall_min_ms, r.wall_mean_ms, r.wall_max_ms),
                      _fmt_triple(r.solver_min_ms, r.solver_mean_ms, r.solver_max_ms),
+                     _fmt_pair(r.update_mean_ms, r.update_max_ms), _fmt_pair(r.cycle_mean_ms, r.cycle_max_ms),
                      paper, md_cell(r.paper_ref) if r.paper_ref else "—"])
     return markdown_table(header, rows)
 

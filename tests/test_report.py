@@ -267,11 +267,16 @@ def test_timing_numbers_equal_steps_csv(duffing_dir, duffing_report):
     for row in rows:
         g = acted[(acted["env"] == row["env"]) & (acted["controller"] == row["controller"])]
         assert int(row["steps"]) == len(g)
-        for header, col in (("wall time ms (min / mean / max)", "wall_time_s"),
+        for header, col in (("latency ms (min / mean / max)", "wall_time_s"),
                             ("solver time ms (min / mean / max)", "solver_time_s")):
             v = 1e3 * g[col].dropna()
             got = nums(row[header])
             for printed, exp in zip(got, (v.min(), v.mean(), v.max())):
+                assert close(printed, exp), (row["controller"], header, printed, exp)
+        upd = 1e3 * g["update_time_s"]
+        cycle = 1e3 * g["wall_time_s"] + upd.fillna(0.0)
+        for header, v in (("update ms (mean / max)", upd.dropna()), ("cycle ms (mean / max)", cycle)):
+            for printed, exp in zip(nums(row[header]), (v.mean(), v.max())):
                 assert close(printed, exp), (row["controller"], header, printed, exp)
     paper = {r["controller"]: nums(r["paper ms (min / mean / max)"]) for r in rows}
     assert paper["nominal-kmpc"] == [5, 12, 61]
