@@ -326,7 +326,7 @@ def run_bench(config="duffing_paper", seeds=3, steps: int | None = None, control
     steps : int, optional
         Steps per episode (default: the config's ``episode_steps``).
     controllers : sequence of str, optional
-        Keep only these controller labels.
+        Keep only the controllers with one of these labels or names (``nominal-kmpc`` keeps every entry of that name).
     baseline : bool
         Also time the rebuild-each-step baseline on the recorded solves.
     extra : sequence of (label, name, params)
@@ -583,11 +583,11 @@ def cmd_bench(args) -> int:
     except ConfigError as exc:
         print(f"rkmpc-bench: config error: {exc}", file=sys.stderr)
         return 2
-    if args.output:  # the tables first: a failure while formatting must not lose a long run
+    if args.steps_output:  # the tables first: a failure while formatting must not lose a long run
+        write_csv_atomic(steps, Path(args.steps_output))
+    if args.output:
         out = Path(args.output)
         write_csv_atomic(df, out)
-        if args.steps_output:
-            write_csv_atomic(steps, Path(args.steps_output))
         write_text_atomic(out.with_suffix(".machine.json"), json.dumps(df.attrs["machine"], indent=2, default=str) + "\n")
     report = format_report(df)
     print(report)
@@ -603,7 +603,7 @@ def add_cli(subparsers) -> None:
     p.add_argument("config", nargs="?", help="a YAML file or a shipped config name (default: duffing_paper)")
     p.add_argument("--seeds", type=int, default=3, help="seeds 0..SEEDS-1 (default 3)")
     p.add_argument("--steps", type=int, help="steps per episode (default: the config's)")
-    p.add_argument("--controllers", nargs="+", help="only these controller labels")
+    p.add_argument("--controllers", nargs="+", help="only the controllers with these labels or names (a name keeps all its labels)")
     p.add_argument("--output", "-o", help="write the summary table to this CSV file")
     p.add_argument("--steps-output", help="also write the per-step table to this CSV file")
     p.add_argument("--no-baseline", action="store_true", help="skip the rebuild-each-step baseline")

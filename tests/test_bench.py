@@ -101,3 +101,17 @@ def test_bench_times_a_controller_without_problems():
     assert np.isfinite(row.wall_mean_ms) and np.isnan(row.overhead)
     assert not any(goal.startswith("zero:") for goal, _, _ in check_goals(df))   # no solver goals for it
     assert "zero" in format_report(df)
+
+
+def test_bench_cli_writes_the_step_table_without_a_summary_file(tmp_path, capsys):
+    """``--steps-output`` alone writes the per-step table (it used to be written only with ``-o``)."""
+    import pandas as pd
+
+    from rkmpc_bench.cli import main
+
+    out = tmp_path / "steps.csv"
+    assert main(["bench", "duffing_paper", "--seeds", "1", "--steps", "3", "--controllers", "nominal-kmpc-daqp",
+                 "--no-baseline", "--no-progress", "--steps-output", str(out)]) == 0
+    steps = pd.read_csv(out)
+    assert set(steps.controller) == {"nominal-kmpc-daqp"} and len(steps) == 2 * 3   # 2 cases x 3 steps
+    assert "goals:" in capsys.readouterr().out
