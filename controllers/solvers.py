@@ -472,12 +472,44 @@ class ECOSSolver(Solver):
             self._factor_of = (key, (V[:, keep] * np.sqrt(w[keep])).T)   # F' F = P (up to round-off)
         return self._factor_of[1]
 
+    _matrices_of = None   # (key, (G, A_eq, dims, rows)) of the last constraint matrices: often unchanged too
+
     def _solve(self, data) -> SolveResult:
         import ecos
 
         cd = qp_to_cone(data) if isinstance(data, QPData) else data
         n = cd.n
         A, b = np.asarray(cd.A, dtype=float), np.asarray(cd.b, dtype=float)
+        quad = cd.P is not None and np.any(cd.P)
+        A = np.ascontiguousarray(A)
+        key = (A.shape, A.tobytes(), tuple(cd.cones), None if not quad else np.ascontiguousarray(cd.P).tobytes())
+        if self._matrices_of is None or self._matrices_of[0] != key:
+            self._matrices_of = (key, self._matrices(cd, A, quad))
+        G, A_eq, dims, (eq, lin, socs, hq) = self._matrices_of[1]
+        h = np.concatenate([b[lin]] + [b[r] for r in socs] + ([hq] if quad else []))
+        c = np.concatenate([cd.q, [1.0]]) if quad else np.asarray(cd.q, dtype=float)
+        opts = {"verbose": False, **self.settings.options}
+        if eq.size:
+            sol = ecos.solve(c, G, h, dims, A_eq, b[eq], **opts)
+        else:
+            sol = ecos.solve(c, G, h, dims, **opts)
+        info = sol["info"]
+        timing = info["timing"]
+        status = _ECOS_STATUS.get(int(info["exitFlag"]), SOLVER_ERROR)
+        x = np.array(sol["x"][:n], dtype=float) if status in SOLVED_STATUSES else None
+        obj = _objective(cd.P, cd.q, cd.c0, x) if x is not None else float("nan")
+        return SolveResult(status, x, obj, float(timing["tsetup"]) + float(timing["tsolve"]),
+                           {"setup_time": float(timing["tsetup"]), "solve_time": float(timing["tsolve"]),
+                            "iterations": int(info["iter"])})
+
+    def _matrices(self, cd: ConeData, A: np.ndarray, quad: bool):
+        """ECOS's ``G``, ``A`` (equalities), ``dims`` and the row split of ``cd``; rebuilt only when they change.
+
+        Returns ``(G, A_eq, dims, (eq, lin, socs, hq))``: the rows of ``cd``
+        in the zero, nonnegative and second-order cones and, with a quadratic
+        objective, the constant part ``hq`` of its epigraph cone.
+        """
+        n = cd.n
         i, eq, lin, socs = 0, [], [], []
         for kind, k in cd.cones:
             rows = np.arange(i, i + k)
@@ -490,13 +522,11 @@ class ECOSSolver(Solver):
             i += k
         eq = np.concatenate(eq) if eq else np.zeros(0, dtype=int)
         lin = np.concatenate(lin) if lin else np.zeros(0, dtype=int)
-        quad = cd.P is not None and np.any(cd.P)
         nx = n + 1 if quad else n
-        c = np.concatenate([cd.q, [1.0]]) if quad else np.asarray(cd.q, dtype=float)
         pad = (lambda M: np.hstack([M, np.zeros((M.shape[0], 1))])) if quad else (lambda M: M)
         G_blocks = [pad(A[lin])] + [pad(A[r]) for r in socs]
-        h_blocks = [b[lin]] + [b[r] for r in socs]
         q_dims = [len(r) for r in socs]
+        hq = None
         if quad:
             F = self._factor(cd.P)
             k = F.shape[0]
@@ -509,24 +539,11 @@ class ECOSSolver(Solver):
             hq = np.zeros(k + 2)
             hq[0], hq[1] = 0.5, -0.5
             G_blocks.append(Gq)
-            h_blocks.append(hq)
             q_dims.append(k + 2)
         G = sp.csc_matrix(np.vstack(G_blocks))
-        h = np.concatenate(h_blocks)
+        A_eq = sp.csc_matrix(pad(A[eq])) if eq.size else None
         dims = {"l": int(lin.size), "q": q_dims, "e": 0}
-        opts = {"verbose": False, **self.settings.options}
-        if eq.size:
-            sol = ecos.solve(c, G, h, dims, sp.csc_matrix(pad(A[eq])), b[eq], **opts)
-        else:
-            sol = ecos.solve(c, G, h, dims, **opts)
-        info = sol["info"]
-        timing = info["timing"]
-        status = _ECOS_STATUS.get(int(info["exitFlag"]), SOLVER_ERROR)
-        x = np.array(sol["x"][:n], dtype=float) if status in SOLVED_STATUSES else None
-        obj = _objective(cd.P, cd.q, cd.c0, x) if x is not None else float("nan")
-        return SolveResult(status, x, obj, float(timing["tsetup"]) + float(timing["tsolve"]),
-                           {"setup_time": float(timing["tsetup"]), "solve_time": float(timing["tsolve"]),
-                            "iterations": int(info["iter"])})
+        return G, A_eq, dims, (eq, lin, socs, hq)
 
 
 _CLASSES = {"DAQP": DAQPSolver, "OSQP": OSQPSolver, "CLARABEL": ClarabelSolver, "ECOS": ECOSSolver}

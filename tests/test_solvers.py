@@ -110,3 +110,21 @@ def test_osqp_warm_start_and_residual():
     assert max_residual(qp, first.x) < 1e-5 and max_residual(qp, first.x + 10.0) > 0.1
     cone = qp_to_cone(qp)
     assert max_residual(cone, first.x) < 1e-5
+
+
+def test_ecos_reuses_its_matrices_only_while_they_are_unchanged():
+    """One ECOSSolver over a sequence of QPs (same A, new b; new A; new H) gives a fresh solver's answers bitwise."""
+    from dataclasses import replace
+
+    rng = np.random.default_rng(7)
+    base = _random_qp(rng)
+    seq = [base, replace(base, u=base.u + 0.05, f=base.f[::-1].copy()),       # only the vectors move
+           replace(base, A=base.A + 0.1 * rng.normal(size=base.A.shape)),       # a new constraint matrix
+           replace(base, H=base.H + np.eye(base.n)), base]                       # a new Hessian, then back
+    kept = make_solver(SolverSettings("ECOS"))
+    for qp in seq:
+        a, b = kept.solve(qp), make_solver(SolverSettings("ECOS")).solve(qp)
+        assert a.status == b.status == "optimal"
+        assert np.array_equal(a.x, b.x) and a.objective == b.objective
+        x_ref, v_ref = _cvxpy_qp(qp)
+        assert np.allclose(a.x, x_ref, atol=2e-5)
