@@ -14,7 +14,8 @@ README.md`` to rewrite every marked table after a rerun.
 Kinds
 -----
 ``detail FOLDER``
-    One row per scenario and controller (``summary.csv``, ``scenarios.csv``).
+    One row per scenario and controller (``summary.csv``, ``scenarios.csv``); latency is the
+    mean time around ``act``, cycle the mean of latency + update (``observe``) per step.
 ``matrix FOLDER``
     Scenarios as rows, controllers as columns: violating runs (largest
     violation), reach rate; scenarios sharing a prefix ending in digits
@@ -100,7 +101,7 @@ def detail(folder) -> str:
     s = _read(folder, "summary.csv")
     header = ["scenario (v*)", "controller", "violating runs", "max violation", "excess violation", "reached",
               "final error (median)", "certified steps", "tube valid plans", "tube valid (plan, k)",
-              "one-step coverage", "cost regret (median)", "wall ms (mean)"]
+              "one-step coverage", "cost regret (median)", "latency ms (mean)", "cycle ms (mean)"]
     rows, last = [], None
     for _, r in s.iterrows():
         tube = _has_tube(r)
@@ -111,7 +112,7 @@ def detail(folder) -> str:
             _g(r["final_error_median"]), _g(r["certified_rate"], 2) if tube else "-",
             _tube_plans(r), _g(r["tube_valid_rate"]) if tube and r["tube_checked_plans"] >= 20 else "-",
             _g(r["coverage_mean"]) if tube else "-", _g(r.get("cost_regret_median", np.nan)),
-            _g(1e3 * r["wall_time_mean_s"], 2)])
+            _g(1e3 * r["wall_time_mean_s"], 2), _g(1e3 * r.get("cycle_time_mean_s", np.nan), 2)])
         last = r["scenario"]
     return markdown_table(header, rows)
 
