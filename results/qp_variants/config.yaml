@@ -109,6 +109,7 @@ cost:
   - 1.0
   R: 0.01
 tube_check_every: 1
+deadline_fraction: 0.1
 description: ''
 run:
   kind: run

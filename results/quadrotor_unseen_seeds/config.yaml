@@ -123,6 +123,7 @@ cost:
   - 0.1
   R: 0.1
 tube_check_every: 1
+deadline_fraction: 0.1
 description: ''
 run:
   kind: run
