@@ -309,7 +309,7 @@ class KoopmanMPC(Controller):
     #: The formulations this controller has (the first is the default).
     formulations: tuple = FORMULATIONS
 
-    def __init__(self, d_x: int = 3, d_u: int = 3, ridge: float = 0.0, history: str = "repeat",
+    def __init__(self, *, d_x: int = 3, d_u: int = 3, ridge: float = 0.0, history: str = "repeat",
                  horizon: int = 10, Q=1.0, R=0.01, solver: str = "ECOS", solver_options: dict | None = None,
                  relative: list | tuple = (), formulation: str | None = None):
         super().__init__()

@@ -269,7 +269,7 @@ class RobustKoopmanMPC(KoopmanMPC):
     name = "rkmpc"
     formulations = FORMULATIONS
 
-    def __init__(self, d_x: int = 3, d_u: int = 3, ridge="auto", history: str = "repeat", horizon: int = 10,
+    def __init__(self, *, d_x: int = 3, d_u: int = 3, ridge="auto", history: str = "repeat", horizon: int = 10,
                  Q=1.0, R=0.01, solver: str = "CLARABEL", solver_options: dict | None = None,
                  lipschitz: str | None = None, lipschitz_factor: float | None = None, online: str = "refit",
                  offset_free: bool = True, terminal: str = "none", slack_penalty: float = 1e4,
@@ -819,8 +819,14 @@ class RobustKoopmanMPC(KoopmanMPC):
         self.ridge_online_ = lam
         self.A_data_, self.B_data_ = A_data, B_data
 
-    def _reference(self, psi):
-        """Lifted states and inputs (T of each) near which the data points are chosen."""
+    def _reference_trajectory(self, psi) -> tuple[np.ndarray, np.ndarray]:
+        """``(Psi (N, T), U (m, T))``: the lifted states and inputs near which the Lipschitz tube's data points are chosen.
+
+        The previous plan shifted by one step (its first state replaced by the
+        measured ``psi``) when the last step's plan acted, else the nominal
+        rollout under ``u_st``. No solve (unlike the paper's selection (19),
+        :meth:`PaperRobustKoopmanMPC._selection_reference`).
+        """
         T = self.horizon
         if self.plan_ is not None and getattr(self, "_last_S", None) is not None and self.plan_age_ == 0:
             S, U = self._last_S, self.plan_
@@ -858,7 +864,7 @@ class RobustKoopmanMPC(KoopmanMPC):
                           else np.concatenate([psi, self.u_st_]))
                 assign(self.z_prev_, z_prev)
         else:
-            ref_psi, ref_u = self._reference(psi)
+            ref_psi, ref_u = self._reference_trajectory(psi)
             Zp = self.pool_Z_
             N = psi.shape[0]
             d2 = (np.sum(Zp ** 2, axis=1)[:, None] - 2 * Zp @ np.vstack([ref_psi, ref_u])

@@ -124,9 +124,9 @@ class PaperRobustKoopmanMPC(KoopmanMPC):
     #: The paper's reference path: CVXPY + ECOS (its problems keep their printed form).
     formulations = ("cvxpy",)
 
-    def __init__(self, *args, lipschitz_factor: float = 1.0, terminal: str = "paper",
-                 sdp_solver: str = "CLARABEL", **kwargs):
-        super().__init__(*args, **kwargs)
+    def __init__(self, *, lipschitz_factor: float = 1.0, terminal: str = "paper", sdp_solver: str = "CLARABEL",
+                 **koopman_params):
+        super().__init__(**koopman_params)   # keywords only: those of KoopmanMPC
         if self.relative:
             # (15b) propagates ||Psi_t - Psi_t^sur|| with the error entering as ||E eps|| = ||eps_x||; with the
             # relative lifting every delayed copy is shifted by the current state, so E = [I; -I; ...; 0] and
@@ -219,8 +219,13 @@ class PaperRobustKoopmanMPC(KoopmanMPC):
         self.r_max_.value = max(r, 0.0)
 
     # ---------------------------------------------------------------- online
-    def _reference(self, psi):
-        """(Psi_t, u_t), t = 0..T-1, of (19); or a rollout of the remaining plan when (19) fails."""
+    def _selection_reference(self, psi) -> tuple[np.ndarray, np.ndarray, str, float]:
+        """``(Psi (N, T), U (m, T), status, solver_time_s)``: ``(Psi_t, u_t)``, ``t = 0..T-1``, of the selection problem (19).
+
+        When (19) is unsolved, a rollout of the remaining plan (padded with the
+        input set's centre) stands in; ``status`` and the solver time are those
+        of (19) either way (they count in the step's statistics).
+        """
         sel = self.selection_
         x0 = self.lifting_.C @ psi
         assign(sel.psi0, psi)
@@ -239,7 +244,7 @@ class PaperRobustKoopmanMPC(KoopmanMPC):
     def _solve(self, psi):
         m = self.model_
         self._check_coverage(psi)
-        ref_psi, ref_u, sel_status, t_sel = self._reference(psi)
+        ref_psi, ref_u, sel_status, t_sel = self._selection_reference(psi)
         idx = m.nearest_training_points(ref_psi.T, ref_u.T)
         assign(self.psi_tr_, m.psi_train_[idx].T)
         assign(self.u_tr_, m.u_train_[idx].T)

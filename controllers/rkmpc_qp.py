@@ -145,17 +145,22 @@ class QPRobustKoopmanMPC(RobustKoopmanMPC):
         Default ``"OSQP"``.
     solver_options : dict, optional
         For OSQP merged over :data:`OSQP_BUDGET` (``max_iter`` 500).
+    qp_solver : str or None
+        Default ``None``: every layer is a QP, solved by ``solver``.
+    tube : {"lipschitz", "conformal"}
+        Default ``"lipschitz"``: the Lipschitz tube with the polyhedral distance bound is this variant.
     """
 
     name = "rkmpc-qp"
 
-    def __init__(self, *args, norm: str = "linf", warm_start: str = "shifted",
-                 solver: str = "OSQP", solver_options: dict | None = None, **kwargs):
+    def __init__(self, *, norm: str = "linf", warm_start: str = "shifted", solver: str = "OSQP",
+                 solver_options: dict | None = None, qp_solver: str | None = None, tube: str = "lipschitz",
+                 **rkmpc_params):
         if str(solver).upper() == "OSQP":
             solver_options = {**OSQP_BUDGET, **(solver_options or {})}
-        kwargs.setdefault("qp_solver", None)   # every layer is a QP here: ``solver`` solves them all
-        kwargs.setdefault("tube", "lipschitz")  # the Lipschitz tube in the linf/l1 distance is what this variant is
-        super().__init__(*args, solver=solver, solver_options=solver_options, **kwargs)
+        # every layer is a QP here (qp_solver None: ``solver`` solves them all); the Lipschitz tube in the
+        # linf/l1 distance is what this variant is. Keywords only: the others are those of RobustKoopmanMPC
+        super().__init__(solver=solver, solver_options=solver_options, qp_solver=qp_solver, tube=tube, **rkmpc_params)
         if norm not in NORMS:
             raise ValueError(f"norm: expected one of {list(NORMS)}, got {norm!r}")
         if warm_start not in WARM_STARTS:
