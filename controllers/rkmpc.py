@@ -144,8 +144,8 @@ import numpy as np
 
 from dataclasses import dataclass, field
 
-from rkmpc_bench.koopman import (RIDGE_GRID, LipschitzPool, amplifies, free_response, prediction_matrix,
-                                 steady_state, validated_lipschitz)
+from rkmpc_bench.koopman import LipschitzPool, free_response, prediction_matrix, steady_state, validated_lipschitz
+from rkmpc_bench.online import ONLINE_MODES, RIDGE_RULES, OnlineData
 
 from .base import StepStats
 from .mpc import KoopmanMPC, assign, matrix_sqrt
@@ -296,8 +296,8 @@ class RobustKoopmanMPC(KoopmanMPC):
             lipschitz_factor = 3.0 if lipschitz == "scaled" else 1.0
         if not (isinstance(lipschitz_factor, (int, float)) and np.isfinite(lipschitz_factor) and lipschitz_factor > 0):
             raise ValueError(f"lipschitz_factor: expected a positive number, got {lipschitz_factor!r}")
-        if online not in ("none", "errors", "refit"):
-            raise ValueError(f"online: expected 'none', 'errors' or 'refit', got {online!r}")
+        if online not in ONLINE_MODES:
+            raise ValueError(f"online: expected one of {list(ONLINE_MODES)}, got {online!r}")
         if not isinstance(offset_free, bool):
             raise ValueError(f"offset_free: expected true or false, got {offset_free!r}")
         if terminal not in ("none", "ellipsoid"):
@@ -307,8 +307,8 @@ class RobustKoopmanMPC(KoopmanMPC):
                              f"Lipschitz tube's L), got tube {tube!r}")
         if not (isinstance(slack_penalty, (int, float)) and np.isfinite(slack_penalty) and slack_penalty > 0):
             raise ValueError(f"slack_penalty: expected a positive number, got {slack_penalty!r}")
-        if online_ridge not in ("adaptive", "fixed"):
-            raise ValueError(f"online_ridge: expected 'adaptive' or 'fixed', got {online_ridge!r}")
+        if online_ridge not in RIDGE_RULES:
+            raise ValueError(f"online_ridge: expected one of {list(RIDGE_RULES)}, got {online_ridge!r}")
         if fallback_layers is None:   # the measured default of each tube (module docstring, item 7)
             fallback_layers = DEFAULT_FALLBACK[tube] if tube in DEFAULT_FALLBACK else ("nominal", "soft")
         layers = tuple(fallback_layers)
@@ -363,11 +363,8 @@ class RobustKoopmanMPC(KoopmanMPC):
         self.L_offline_ = self.lipschitz_factor * base
         if not np.isfinite(self.L_offline_):
             raise ValueError("L_eps: the Lipschitz estimate is infinite (duplicate data points with different errors)")
-        Z = np.hstack([m.psi_train_, m.u_train_])
-        self._offline = (Z, m.x_next_train_.copy())
-        # normal equations of the fit (without the ridge), for exact recursive least squares online
-        self._G0 = Z.T @ Z
-        self._b0 = Z.T @ m.x_next_train_
+        # the online update (item 4) is its own part: the pool of transitions and the exact refit on it
+        self.online_data_ = OnlineData(self.online, self.online_ridge).fit(m, self.ridge_)
         self.terminal_feasible_ = None
         self.terminal_set_ = None
         if self.terminal == "ellipsoid":
@@ -576,21 +573,12 @@ class RobustKoopmanMPC(KoopmanMPC):
         T = self.horizon
         self.target_ = task.target.copy()
         self.x_ref_.value = np.tile(task.target[:, None], (1, T))
-        Z, X = self._offline
-        self.pool_Z_ = Z.copy()
-        self.pool_X_ = X.copy()
-        self.A_data_ = m.A_data_.copy()
-        self.B_data_ = m.B_data_.copy()
-        self._G = self._G0.copy()
-        self._b = self._b0.copy()
-        self.ridge_online_ = self.ridge_
-        self.pool_E_ = m.errors_train_.copy()
+        self.online_data_.reset()
         self._lip_pool = LipschitzPool(self.pool_Z_) if self.online == "refit" and self.tube == "lipschitz" else None
         self.L_ = self.L_offline_
         self.offset_ = np.zeros(m.C_.shape[0])
         self._prev = None  # (z_t, eps_sur_0, z_tr_0, L) of the last step, for coverage
         self.coverage_hits_, self.coverage_steps_ = 0, 0
-        self.online_points_ = 0
         self.terminal_stale_steps_ = 0
         if self.tube == "conformal":
             self.aci_ = AdaptiveConformal(self.alpha, self.aci_gamma, self.calibration_scores_)
@@ -598,6 +586,15 @@ class RobustKoopmanMPC(KoopmanMPC):
             self._applied = None  # the segment started at the current step (appended once its input is known)
             self.aci_capped_steps_ = 0
         self._refresh_model()
+
+    # the online part's current model and pool (:class:`rkmpc_bench.online.OnlineData`), read-only here
+    A_data_ = property(lambda self: self.online_data_.A_data_, doc="The current learned rows ``A_data`` (item 4).")
+    B_data_ = property(lambda self: self.online_data_.B_data_, doc="The current learned rows ``B_data`` (item 4).")
+    pool_Z_ = property(lambda self: self.online_data_.Z_, doc="The pool's regressors ``[Psi; u]``.")
+    pool_X_ = property(lambda self: self.online_data_.X_, doc="The pool's next states.")
+    pool_E_ = property(lambda self: self.online_data_.E_, doc="The pool's errors (5) under the current model.")
+    ridge_online_ = property(lambda self: self.online_data_.ridge_, doc="The ridge of the current model.")
+    online_points_ = property(lambda self: self.online_data_.points_, doc="Transitions added in this episode.")
 
     def _assembled(self) -> tuple[np.ndarray, np.ndarray]:
         """The current lifted ``(A, B)`` from ``(A_data, B_data)``, assembled once per model change."""
@@ -752,7 +749,8 @@ class RobustKoopmanMPC(KoopmanMPC):
         n = self.model_.C_.shape[0]
         z = np.concatenate([self.psi_, self.u_prev_])
         x = psi[:n]
-        err = x - self.A_data_ @ self.psi_ - self.B_data_ @ self.u_prev_
+        online = self.online_data_
+        err = online.error(self.psi_, self.u_prev_, x)
         if self.tube == "conformal":
             self._score_segments(x)
         elif self._prev is not None:
@@ -761,26 +759,16 @@ class RobustKoopmanMPC(KoopmanMPC):
             self.coverage_hits_ += int(ok)
             self.coverage_steps_ += 1
         self.offset_ = err
-        changed = False
+        changed = online.add(z, x, err)     # "refit": every pool error recomputed under the refitted model
         if self.online in ("errors", "refit"):
-            self.pool_Z_ = np.vstack([self.pool_Z_, z])
-            self.pool_X_ = np.vstack([self.pool_X_, x])
-            self.online_points_ += 1
-            if self.online == "refit":
-                self._G += np.outer(z, z)
-                self._b += np.outer(z, x)
-                self._refit()
-                Zp, N = self.pool_Z_, self.psi_.shape[0]
-                self.pool_E_ = self.pool_X_ - Zp[:, :N] @ self.A_data_.T - Zp[:, N:] @ self.B_data_.T
-                self.offset_ = self.pool_E_[-1]
-                changed = True
+            if changed:
+                self.offset_ = online.E_[-1].copy()         # the error under the refitted model
                 if self._lip_pool is not None:
                     self._lip_pool.add(z)                   # (9) over the pool, z-distances kept
                     L_pool = self._lip_pool.bound(self.pool_E_)
                 else:                                       # conformal tube: L plays no part
                     L_pool = 0.0
             else:
-                self.pool_E_ = np.vstack([self.pool_E_, err])
                 new = self.pool_Z_[:-1]
                 dz = np.linalg.norm(new - z, axis=1)
                 de = np.linalg.norm(self.pool_E_[:-1] - err, axis=1)
@@ -794,30 +782,6 @@ class RobustKoopmanMPC(KoopmanMPC):
             self._refresh_model()
         elif self.offset_free:
             self._update_steady_state()
-
-    def _refit(self) -> None:
-        """Ridge refit on all data; the ridge grows along the grid while the model amplifies.
-
-        Closed-loop data near a steady state are nearly collinear, and a refit
-        with the offline ridge can then inflate ``||A||_op`` (measured: from 1.4
-        to 30 within an episode with ridge 0). The selection rule of the
-        offline fit (:func:`rkmpc_bench.koopman.select_ridge`) is therefore
-        applied online too, with the ridge never decreasing in an episode.
-        """
-        N = self.psi_.shape[0]
-        p = self._G.shape[0]
-        grid = [lam for lam in RIDGE_GRID if lam > self.ridge_online_] if self.online_ridge == "adaptive" else []
-        lam = self.ridge_online_
-        while True:
-            G = self._G + lam * np.eye(p)
-            Wt = np.linalg.solve(G, self._b) if lam > 0 else np.linalg.lstsq(G, self._b, rcond=None)[0]
-            A_data, B_data = Wt[:N].T.copy(), Wt[N:].T.copy()
-            A = self.lifting_.assemble(A_data, B_data)[0]
-            if not grid or not amplifies(A):
-                break
-            lam = grid.pop(0)
-        self.ridge_online_ = lam
-        self.A_data_, self.B_data_ = A_data, B_data
 
     def _reference_trajectory(self, psi) -> tuple[np.ndarray, np.ndarray]:
         """``(Psi (N, T), U (m, T))``: the lifted states and inputs near which the Lipschitz tube's data points are chosen.
@@ -867,7 +831,7 @@ class RobustKoopmanMPC(KoopmanMPC):
             ref_psi, ref_u = self._reference_trajectory(psi)
             Zp = self.pool_Z_
             N = psi.shape[0]
-            d2 = (np.sum(Zp ** 2, axis=1)[:, None] - 2 * Zp @ np.vstack([ref_psi, ref_u])
+            d2 = (self.online_data_.Z_sqnorm_[:, None] - 2 * Zp @ np.vstack([ref_psi, ref_u])
                   + np.sum(ref_psi ** 2, axis=0) + np.sum(ref_u ** 2, axis=0))
             idx = np.argmin(d2, axis=0)
             assign(self.psi_tr_, Zp[idx, :N].T)

@@ -1,0 +1,126 @@
+"""The online update part (rkmpc_bench.online.OnlineData): pool, exact refit, ridge rule, reset."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rkmpc_bench import Task, box_polytope
+from rkmpc_bench.data import Dataset, Trajectory
+from rkmpc_bench.koopman import KoopmanModel, amplifies
+from rkmpc_bench.online import OnlineData
+
+
+def _dataset(rng, n_traj=5, steps=6):
+    P, q = box_polytope([-5, -5], [5, 5])
+    H, g = box_polytope([-1], [1])
+    task = Task(P, q, H, g, target=[0.0, 0.0], dt=0.1, state_names=("a", "b"), input_names=("u",))
+    trajs = []
+    for _ in range(n_traj):
+        x = rng.uniform(-1, 1, 2)
+        xs, us = [x], []
+        for _ in range(steps):
+            u = rng.uniform(-1, 1, 1)
+            x = np.array([x[0] + 0.1 * x[1], x[1] - 0.1 * np.sin(x[0]) + 0.1 * u[0]])
+            xs.append(x)
+            us.append(u)
+        trajs.append(Trajectory(np.array(xs), np.array(us)))
+    return Dataset(tuple(trajs), task)
+
+
+def _online_trajectory(rng, steps):
+    x = rng.uniform(-1, 1, 2)
+    xs, us = [x], []
+    for _ in range(steps):
+        u = rng.uniform(-1, 1, 1)
+        x = np.array([x[0] + 0.1 * x[1], x[1] - 0.1 * np.sin(x[0]) + 0.1 * u[0]])
+        xs.append(x)
+        us.append(u)
+    return Trajectory(np.array(xs), np.array(us))
+
+
+def _feed(online, model, traj):
+    """Add every transition of ``traj`` (lifted as the controller lifts it) to ``online``."""
+    lift = model.lifting_
+    psi = lift.initial(traj.states[0])
+    for k, u in enumerate(traj.actions):
+        x_next = traj.states[k + 1]
+        z = np.concatenate([psi, u])
+        online.add(z, x_next, online.error(psi, u, x_next))
+        psi = lift.update(psi, u, x_next)
+
+
+@pytest.mark.parametrize("ridge", [0.0, 0.01])
+def test_refit_is_the_batch_fit_on_offline_and_online_data(ridge):
+    rng = np.random.default_rng(3)
+    ds = _dataset(rng)
+    model = KoopmanModel(d_x=2, d_u=2, ridge=ridge).fit(ds)
+    online = OnlineData("refit", "fixed").fit(model, ridge)
+    closed = _online_trajectory(rng, 40)   # more points than the pool's first buffer holds
+    _feed(online, model, closed)
+    batch = KoopmanModel(d_x=2, d_u=2, ridge=ridge).fit(ds.extended([closed]))
+    np.testing.assert_allclose(online.A_data_, batch.A_data_, atol=1e-8)
+    np.testing.assert_allclose(online.B_data_, batch.B_data_, atol=1e-8)
+    assert online.points_ == 40 and online.Z_.shape[0] == model.psi_train_.shape[0] + 40
+    # every pool error is the refitted model's, and the squared norms follow the regressors
+    N = model.psi_train_.shape[1]
+    E = online.X_ - online.Z_[:, :N] @ online.A_data_.T - online.Z_[:, N:] @ online.B_data_.T
+    np.testing.assert_allclose(online.E_, E, atol=1e-12)
+    np.testing.assert_allclose(online.Z_sqnorm_, np.sum(online.Z_ ** 2, axis=1), rtol=1e-12)
+
+
+def test_errors_mode_grows_the_pool_and_keeps_the_model():
+    rng = np.random.default_rng(4)
+    ds = _dataset(rng)
+    model = KoopmanModel(d_x=1, d_u=1, ridge=0.01).fit(ds)
+    online = OnlineData("errors").fit(model, 0.01)
+    closed = _online_trajectory(rng, 25)
+    _feed(online, model, closed)
+    np.testing.assert_array_equal(online.A_data_, model.A_data_)
+    n0 = model.psi_train_.shape[0]
+    np.testing.assert_array_equal(online.E_[:n0], model.errors_train_)
+    N = model.psi_train_.shape[1]
+    E = online.X_[n0:] - online.Z_[n0:, :N] @ model.A_data_.T - online.Z_[n0:, N:] @ model.B_data_.T
+    np.testing.assert_allclose(online.E_[n0:], E, atol=1e-12)
+
+
+def test_none_mode_records_nothing_and_reset_restores_the_offline_fit():
+    rng = np.random.default_rng(5)
+    ds = _dataset(rng)
+    model = KoopmanModel(d_x=1, d_u=1, ridge=0.01).fit(ds)
+    none = OnlineData("none").fit(model, 0.01)
+    _feed(none, model, _online_trajectory(rng, 5))
+    assert none.points_ == 0 and none.Z_.shape[0] == model.psi_train_.shape[0]
+    refit = OnlineData("refit").fit(model, 0.01)
+    _feed(refit, model, _online_trajectory(rng, 5))
+    assert refit.points_ == 5
+    refit.reset()
+    assert refit.points_ == 0 and refit.ridge_ == 0.01
+    np.testing.assert_array_equal(refit.A_data_, model.A_data_)
+    np.testing.assert_array_equal(refit.E_, model.errors_train_)
+
+
+def test_adaptive_ridge_only_grows_and_ends_on_a_model_that_does_not_amplify():
+    rng = np.random.default_rng(6)
+    ds = _dataset(rng)
+    model = KoopmanModel(d_x=3, d_u=3, ridge=0.0).fit(ds)
+    online = OnlineData("refit", "adaptive").fit(model, 0.0)
+    ridges = []
+    lift = model.lifting_
+    x = np.array([0.2, 0.0])
+    psi = lift.initial(x)
+    for _ in range(30):        # near a steady state: nearly collinear data, the case the rule is for
+        u = np.array([0.0])
+        x_next = np.array([x[0] + 0.1 * x[1], x[1] - 0.1 * np.sin(x[0])]) * 0.999
+        online.add(np.concatenate([psi, u]), x_next, online.error(psi, u, x_next))
+        ridges.append(online.ridge_)
+        psi, x = lift.update(psi, u, x_next), x_next
+    assert all(b >= a for a, b in zip(ridges, ridges[1:]))
+    A = lift.assemble(online.A_data_, online.B_data_)[0]
+    assert not amplifies(A) or online.ridge_ == 1.0   # the last grid value is taken if none qualifies
+
+
+def test_bad_arguments_name_the_field():
+    with pytest.raises(ValueError, match="online"):
+        OnlineData("sometimes")
+    with pytest.raises(ValueError, match="online_ridge"):
+        OnlineData("refit", "shrinking")
