@@ -132,7 +132,7 @@ import numpy as np
 
 __all__ = ["response_gains", "response_shape", "incremental_weights", "incremental_shape", "scaled_distance",
            "data_scale", "incremental_scores", "heldout_records", "segment_score", "heldout_segments", "calibration_scores", "empirical_shape",
-           "conformal_quantile", "AdaptiveConformal", "prediction_skill"]
+           "conformal_quantile", "AdaptiveConformal", "OnlineCalibration", "prediction_skill"]
 
 #: At most this many calibration folds (refits) however many trajectories there are.
 MAX_FOLDS = 20
@@ -471,6 +471,126 @@ class AdaptiveConformal:
         self.record(covered)
         return covered
 
+
+
+@dataclass
+class _Segment:
+    """One plan's segment, scored as the states after it arrive (:class:`OnlineCalibration`)."""
+
+    S: np.ndarray            # the predicted lifted state, advanced one step per score
+    Ed: np.ndarray           # E d_t: the disturbance estimate the plan was made with
+    A: np.ndarray
+    B: np.ndarray
+    sigma: np.ndarray        # the response shape at planning time (response / empirical shapes)
+    c: float                 # the threshold the plan was made with
+    k: int = 0               # steps scored so far
+    score: float = -np.inf   # running score: max over the rows and steps so far
+    slot: int | None = None  # index of its score in ACI's pool once it entered (at a miss or at completion)
+    z_prev: np.ndarray | None = None   # incremental shape: the point where d_t was measured
+    gains: np.ndarray | None = None    # incremental shape: G of the model at planning time
+    w: list | None = None              # incremental shape: delta0 + s_j of the inputs applied so far
+
+
+class OnlineCalibration:
+    """The calibrated tube in closed loop: open plan segments, their scores, ACI's level and the one-step coverage.
+
+    The online half of ``tube="conformal"`` (the module docstring's adaptive
+    conformal inference), one part with one contract:
+
+    * :meth:`open` at every step the controller plans: the segment of this
+      step's plan, from its lifted state, model, disturbance estimate, shape
+      and the threshold it was planned with (or no segment: an episode's
+      first step under the incremental shape, which has no previous point);
+    * :meth:`score` at every new state ``x`` (after the input ``u`` of the
+      last step acted): every open segment's prediction advances one step
+      under ``u`` and its residuals ``p_i'(x - xhat)`` update its running
+      score (:func:`segment_score`, incrementally). A segment counts as
+      *missed* for adaptive conformal inference at the first step its score
+      exceeds the threshold it was planned with (its partial score, a lower
+      bound of the full one, enters the pool then and is replaced by the full
+      score when the segment completes), and as *covered* when it completes
+      its ``T`` steps without a miss: failures are reported as soon as they
+      happen, not ``T`` steps later.
+
+    Parameters
+    ----------
+    aci : AdaptiveConformal
+        The level and the pool of scores (offline scores first).
+    P, C : ndarray
+        The constraint rows and the output map of the lifted state.
+    horizon : int
+        ``T``: a segment completes after ``T`` scored steps.
+    floor : float, optional
+        ``delta0`` of the incremental shape.
+    scale : ndarray, optional
+        The data scale of the incremental shape's distances (:func:`data_scale`); ``None``: a fixed shape.
+
+    Attributes
+    ----------
+    coverage_hits, coverage_steps : int
+        One-step coverage: steps whose one-step residuals stayed within ``c sigma_{i,1}`` of their segment.
+    capped_steps : int
+        Steps planned while ACI's threshold was capped (module docstring).
+    """
+
+    def __init__(self, aci: AdaptiveConformal, P, C, horizon: int, floor: float | None = None, scale=None):
+        self.aci, self.P, self.C, self.horizon = aci, P, C, int(horizon)
+        self.floor, self.scale = floor, scale
+        self._open: list[_Segment] = []
+        self._pending: _Segment | None = None   # this step's segment: scored from the next state on
+        self.coverage_hits = self.coverage_steps = self.capped_steps = 0
+
+    @property
+    def threshold(self) -> float:
+        """``c_hat_t``, ACI's current threshold."""
+        return self.aci.threshold
+
+    def open(self, psi=None, *, A=None, B=None, Ed=None, sigma=None, c=float("nan"), z_prev=None, gains=None) -> None:
+        """Open the segment of this step's plan (``psi=None``: none this step); see the class docstring.
+
+        ``z_prev`` and ``gains`` are given with the incremental shape: the
+        segment's shape is then built as its inputs arrive.
+        """
+        self.capped_steps += int(self.aci.capped)
+        if psi is None:
+            self._pending = None
+            return
+        seg = _Segment(S=psi, Ed=Ed, A=A, B=B, sigma=sigma, c=c)
+        if z_prev is not None:
+            seg.z_prev, seg.gains, seg.w = z_prev, gains, []
+        self._pending = seg
+
+    def score(self, x, u) -> None:
+        """Score every open segment at the new state ``x``, reached under the input ``u`` (class docstring)."""
+        if self._pending is not None:
+            self._open.append(self._pending)
+            self._pending = None
+        P, C = self.P, self.C
+        aci, T = self.aci, self.horizon
+        keep = []
+        for seg in self._open:
+            if seg.w is not None:   # incremental shape: delta0 + the distance of the point where this input acted
+                seg.w.append(self.floor + scaled_distance(np.concatenate([seg.S, u]), seg.z_prev, self.scale)[0])
+            seg.S = seg.A @ seg.S + seg.B @ u + seg.Ed
+            k = seg.k = seg.k + 1
+            r = P @ (x - C @ seg.S)
+            sig = seg.sigma[:, k - 1] if seg.w is None else seg.gains[:, k - 1::-1] @ np.asarray(seg.w)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                ratio = np.where(sig > 0, r / sig, np.where(r > 0, np.inf, -np.inf))
+            seg.score = max(seg.score, float(np.max(ratio)))
+            if k == 1 and np.isfinite(seg.c):
+                self.coverage_steps += 1
+                self.coverage_hits += int(np.all(r <= seg.c * sig + 1e-12))
+            if seg.slot is None and seg.score > seg.c:     # missed: report now
+                aci.record(False)
+                seg.slot = aci.add_score(seg.score)
+            if k >= T:
+                if seg.slot is None:
+                    aci.record(True)
+                aci.add_score(seg.score, replace=seg.slot)
+            else:
+                keep.append(seg)
+        self._open = keep
 
 
 def prediction_skill(model, ridge: float, T: int, segments: list | None = None) -> float:

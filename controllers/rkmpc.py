@@ -150,7 +150,7 @@ from rkmpc_bench.online import ONLINE_MODES, RIDGE_RULES, OnlineData
 from .base import StepStats
 from .mpc import KoopmanMPC, assign, matrix_sqrt
 from .solvers import SOLVERS, ConeData, QPData, SolverSettings
-from .conformal import (AdaptiveConformal, calibration_scores, conformal_quantile, data_scale, heldout_records,
+from .conformal import (AdaptiveConformal, OnlineCalibration, calibration_scores, conformal_quantile, data_scale, heldout_records,
                         incremental_scores, incremental_weights, prediction_skill, response_gains, scaled_distance)
 from .tube import one_step_covered, opposite_row_pairs, tube_matrices
 
@@ -582,9 +582,11 @@ class RobustKoopmanMPC(KoopmanMPC):
         self.terminal_stale_steps_ = 0
         if self.tube == "conformal":
             self.aci_ = AdaptiveConformal(self.alpha, self.aci_gamma, self.calibration_scores_)
-            self._segments = []   # open segments (dicts, see _start_segment and _score_segments)
-            self._applied = None  # the segment started at the current step (appended once its input is known)
-            self.aci_capped_steps_ = 0
+            # the tube's online calibration is its own part (conformal.OnlineCalibration): segments, scores, ACI
+            incremental = self.z_prev_ is not None
+            self.calibration_ = OnlineCalibration(self.aci_, task.P, m.C_, T,
+                                                  floor=self.conformal_floor if incremental else None,
+                                                  scale=self.scale_ if incremental else None)
         self._refresh_model()
 
     # the online part's current model and pool (:class:`rkmpc_bench.online.OnlineData`), read-only here
@@ -684,57 +686,6 @@ class RobustKoopmanMPC(KoopmanMPC):
             assign(self.W_, self._W_value)
             self._backoff_incremental = incremental
 
-    def _score_segments(self, x) -> None:
-        """Conformal item of :meth:`_observe`: residuals of the open segments at the new state ``x``.
-
-        Every step opens a segment (its lifted state, disturbance estimate,
-        model, shape and threshold; :meth:`_start_segment`). At each new state
-        every open segment's prediction advances one step under the input
-        applied last, and its residuals ``p_i'(x - xhat)`` update its running
-        score (:func:`~.conformal.segment_score`, incrementally). A segment
-        counts as *missed* for adaptive conformal inference at the first step
-        its score exceeds the threshold it was planned with (its partial score,
-        a lower bound of the full one, enters the pool then and is replaced by
-        the full score when the segment completes), and as *covered* when it
-        completes its ``T`` steps without a miss: failures are reported as
-        soon as they happen, not ``T`` steps later. The one-step coverage is
-        the share of steps whose one-step residuals stayed within ``Gamma_{i,1}``.
-        """
-        P = self.task_.P
-        C, E = self.model_.C_, self.model_.E_
-        if self._applied is not None:
-            self._segments.append(self._applied)
-            self._applied = None
-        u = self.u_prev_
-        aci, T = self.aci_, self.horizon
-        keep = []
-        for seg in self._segments:
-            if "w" in seg:   # incremental shape: delta0 + the distance of the point where this input acted
-                seg["w"].append(self.conformal_floor
-                                + scaled_distance(np.concatenate([seg["S"], u]), seg["z_prev"], self.scale_)[0])
-            seg["S"] = seg["A"] @ seg["S"] + seg["B"] @ u + seg["Ed"]
-            k = seg["k"] = seg["k"] + 1
-            r = P @ (x - C @ seg["S"])
-            sig = seg["sigma"][:, k - 1] if "w" not in seg else seg["gains"][:, k - 1::-1] @ np.asarray(seg["w"])
-            with np.errstate(divide="ignore", invalid="ignore"):
-                ratio = np.where(sig > 0, r / sig, np.where(r > 0, np.inf, -np.inf))
-            seg["score"] = max(seg["score"], float(np.max(ratio)))
-            if k == 1 and np.isfinite(seg["c"]):
-                self.coverage_steps_ += 1
-                self.coverage_hits_ += int(np.all(r <= seg["c"] * sig + 1e-12))
-            if seg["slot"] is None and seg["score"] > seg["c"]:     # missed: report now
-                aci.record(False)
-                seg["slot"] = aci.add_score(seg["score"])
-            if k >= T:
-                if seg["slot"] is None:
-                    aci.record(True)
-                aci.add_score(seg["score"], replace=seg["slot"])
-            else:
-                keep.append(seg)
-        self._segments = keep
-        if aci.threshold != self.c_hat_:
-            self._set_conformal_backoff()
-
     def _update_steady_state(self) -> None:
         offset = self.offset_ if self.offset_free else None
         psi_st, u_st, _ = steady_state(self.lifting_, self.A_data_, self.B_data_, self.target_, offset)
@@ -752,7 +703,10 @@ class RobustKoopmanMPC(KoopmanMPC):
         online = self.online_data_
         err = online.error(self.psi_, self.u_prev_, x)
         if self.tube == "conformal":
-            self._score_segments(x)
+            # residuals of the open segments at the new state (OnlineCalibration.score): ACI's level, coverage
+            self.calibration_.score(x, self.u_prev_)
+            if self.aci_.threshold != self.c_hat_:
+                self._set_conformal_backoff()
         elif self._prev is not None:
             z_prev, eps0, ztr0, L = self._prev
             ok, _, _ = one_step_covered(err, eps0, z_prev, ztr0, L)
@@ -1033,19 +987,19 @@ class RobustKoopmanMPC(KoopmanMPC):
 
         With the incremental shape the segment keeps the previous point
         ``z_{t-1}`` and the model's gains, and its shape is built as its
-        inputs arrive (:meth:`_score_segments`); an episode's first step has
-        no previous point and opens no segment (it is not scored, as in the
-        calibration).
+        inputs arrive (:meth:`~.conformal.OnlineCalibration.score`); an
+        episode's first step has no previous point and opens no segment (it
+        is not scored, as in the calibration).
         """
-        self.aci_capped_steps_ += int(self.aci_.capped)
         if self.z_prev_ is not None and self.psi_ is None:
-            self._applied = None
+            self.calibration_.open(None)
             return
         A, B = self._assembled()
-        self._applied = {"S": psi.copy(), "Ed": self.model_.E_ @ self.offset_, "A": A, "B": B, "sigma": self.sigma_,
-                         "c": self.c_hat_, "k": 0, "score": -np.inf, "slot": None}
-        if self.z_prev_ is not None:
-            self._applied.update(z_prev=np.concatenate([self.psi_, self.u_prev_]), gains=self.gains_, w=[])
+        incremental = self.z_prev_ is not None
+        self.calibration_.open(psi.copy(), A=A, B=B, Ed=self.model_.E_ @ self.offset_, sigma=self.sigma_,
+                               c=self.c_hat_,
+                               z_prev=np.concatenate([self.psi_, self.u_prev_]) if incremental else None,
+                               gains=self.gains_ if incremental else None)
 
     def _set_hessian(self, pred) -> None:
         """Condensed cost, part 1 (per model change): ``H = Bx' Qbar Bx + Rbar``.
@@ -1407,14 +1361,19 @@ class RobustKoopmanMPC(KoopmanMPC):
 
     def run_info(self) -> dict:
         info = super().run_info()
+        cal = getattr(self, "calibration_", None) if self.tube == "conformal" else None
+        if cal is not None:   # the calibrated tube's one-step coverage is counted by its online calibration
+            hits, steps = cal.coverage_hits, cal.coverage_steps
+        else:
+            hits, steps = getattr(self, "coverage_hits_", 0), getattr(self, "coverage_steps_", 0)
         info.update({
             "L_eps": float(getattr(self, "L_", self.L_offline_)),
             "L_eps_offline": float(self.L_offline_),
             "L_eps_lower": float(self.L_lower_),
             "lipschitz": self.lipschitz,
             "online": self.online,
-            "coverage": (self.coverage_hits_ / self.coverage_steps_) if getattr(self, "coverage_steps_", 0) else float("nan"),
-            "coverage_steps": int(getattr(self, "coverage_steps_", 0)),
+            "coverage": (hits / steps) if steps else float("nan"),
+            "coverage_steps": int(steps),
             "online_points": int(getattr(self, "online_points_", 0)),
             "ridge_final": float(getattr(self, "ridge_online_", self.ridge_)),
             "terminal_feasible": self.terminal_feasible_,
@@ -1432,7 +1391,7 @@ class RobustKoopmanMPC(KoopmanMPC):
                 "alpha_final": float(aci.alpha_t) if aci is not None else float("nan"),
                 "aci_updates": int(aci.updates) if aci is not None else 0,
                 "aci_miss_rate": (aci.misses / aci.updates) if aci is not None and aci.updates else float("nan"),
-                "aci_capped_steps": int(getattr(self, "aci_capped_steps_", 0)),
+                "aci_capped_steps": int(cal.capped_steps) if cal is not None else 0,
             })
         if hasattr(self, "A_data_"):
             A = self._A_full()

@@ -6,8 +6,8 @@ import pandas as pd
 import pytest
 
 from rkmpc_bench.config import parse_experiment
-from rkmpc_bench.controllers.conformal import (AdaptiveConformal, conformal_quantile, response_shape,
-                                               segment_score)
+from rkmpc_bench.controllers.conformal import (AdaptiveConformal, OnlineCalibration, conformal_quantile,
+                                               response_shape, segment_score)
 from rkmpc_bench.controllers.registry import make_controller
 from rkmpc_bench.metrics import certified_metrics
 from rkmpc_bench import run_experiment
@@ -46,6 +46,53 @@ def test_aci_long_run_miscoverage_tracks_alpha_under_a_shift():
     bound = (max(alpha, 1 - alpha) + gamma) / (gamma * n)
     assert abs(misses / n - alpha) <= bound + 0.02          # + the cap's effect (documented deviation)
     assert aci.updates == n
+
+
+
+def _scalar_calibration(T, c, gamma=0.1):
+    """A 1-state, 1-row OnlineCalibration whose model is x+ = x + u (A = B = C = P = 1) and sigma_k = k."""
+    aci = AdaptiveConformal(0.1, gamma, [c] * 9)          # 9 scores of c: threshold c at alpha 0.1
+    one = np.eye(1)
+    cal = OnlineCalibration(aci, one, one, T)
+    sigma = np.arange(1.0, T + 1)[None, :]
+    return aci, cal, dict(A=one, B=one, Ed=np.zeros(1), sigma=sigma, c=c)
+
+
+def test_online_calibration_reports_a_miss_at_once_and_a_cover_at_completion():
+    """A segment's miss reaches ACI at the step its score exceeds its threshold; a cover only after T steps."""
+    T, c = 3, 1.0
+    aci, cal, seg = _scalar_calibration(T, c)
+    cal.open(np.zeros(1), **seg)                         # predicted x_k = 0 (u = 0): residual r_k = x_k
+    cal.score(np.array([0.5]), np.zeros(1))              # r_1 = 0.5 <= c sigma_1 = 1: no report yet
+    assert aci.updates == 0 and cal.coverage_steps == 1 and cal.coverage_hits == 1
+    cal.score(np.array([2.5]), np.zeros(1))              # r_2 / sigma_2 = 1.25 > c: a miss, reported now
+    assert (aci.updates, aci.misses) == (1, 1)
+    assert aci.scores[-1] == pytest.approx(1.25)         # its partial score entered the pool
+    cal.score(np.array([6.0]), np.zeros(1))              # completes: the full score replaces the partial one
+    assert (aci.updates, aci.misses) == (1, 1) and aci.scores[-1] == pytest.approx(2.0) and len(aci.scores) == 10
+    aci2, cal2, seg2 = _scalar_calibration(T, c)
+    cal2.open(np.zeros(1), **seg2)
+    for x in (0.5, 1.0, 2.9):                            # ratios 0.5, 0.5, 0.97: covered, reported at step T
+        assert aci2.updates == 0
+        cal2.score(np.array([x]), np.zeros(1))
+    assert (aci2.updates, aci2.misses) == (1, 0) and aci2.scores[-1] == pytest.approx(2.9 / 3)
+
+
+def test_online_calibration_advances_each_open_segment_under_the_applied_input():
+    """Overlapping segments: each is predicted from its own start under the inputs applied after it."""
+    T = 2
+    aci, cal, seg = _scalar_calibration(T, 10.0, gamma=0.0)
+    x, inputs = np.zeros(1), [np.array([1.0]), np.array([-0.5]), np.array([0.25])]
+    for u in inputs:                                     # the true system is the model: every residual is zero
+        cal.open(x.copy(), **seg)
+        x = x + u
+        cal.score(x, u)
+    # segments opened at steps 0 and 1 have completed, covered, with score 0; the third is open after 1 step
+    assert aci.updates == 2 and aci.misses == 0 and aci.scores[-2:] == [0.0, 0.0]
+    assert cal.coverage_steps == 3 and cal.coverage_hits == 3
+    cal.open(None)                                       # no segment this step (an episode's first step)
+    cal.score(x, np.zeros(1))
+    assert aci.updates == 3                              # only the third segment completed
 
 
 def test_segment_score_is_the_least_scale_that_covers():
