@@ -148,6 +148,7 @@ from rkmpc_bench.koopman import LipschitzPool, free_response, prediction_matrix,
 from rkmpc_bench.online import ONLINE_MODES, RIDGE_RULES, OnlineData
 
 from .base import StepStats
+from .distance import DISTANCES
 from .mpc import KoopmanMPC, assign, matrix_sqrt
 from .solvers import SOLVERS, ConeData, QPData, SolverSettings
 from .conformal import (AdaptiveConformal, OnlineCalibration, calibration_scores, conformal_quantile, data_scale, heldout_records,
@@ -404,6 +405,7 @@ class RobustKoopmanMPC(KoopmanMPC):
     def _build(self, task) -> None:
         """Build one problem per layer (item 7), once, sharing every ``Parameter``."""
         self._layer_consts = {}   # constant blocks of the numeric data (_const), for this task and fit
+        self.distance_ = DISTANCES[self._distance_norm()]()   # the Lipschitz tube's distance bounds (.distance)
         m = self.model_
         N, n_in = m.B_.shape
         n, T = m.C_.shape[0], self.horizon
@@ -481,17 +483,9 @@ class RobustKoopmanMPC(KoopmanMPC):
         S = cp.Variable((N, T + 1), name="psi_sur")
         return S, [S[:, 0] == self.psi0_, S[:, 1:] == A @ S[:, :-1] + B @ U + m.E_ @ self.eps_sur_]
 
-    def _distance_constraints(self, D, s) -> tuple[list, list]:
-        """``s_j >= ||d_j||_2`` for the columns ``d_j`` of ``D`` (one SOC each); ``(constraints, aux variables)``."""
-        return [s >= cp.norm(D, 2, axis=0)], []
-
-    def _distance_bound(self, dpsi, du) -> np.ndarray:
-        """The least ``s`` the distance constraints admit for a plan: ``||d_j||_2`` (numpy)."""
-        return np.linalg.norm(np.vstack([dpsi, du]), axis=0)
-
-    def _terminal_bound(self, v) -> tuple:
-        """An expression ``>= ||v||_2`` (here the norm itself), its constraints and aux variables."""
-        return cp.norm(v, 2), [], []
+    def _distance_norm(self) -> str:
+        """The norm of the Lipschitz tube's distance part (:mod:`.distance`): the exact 2-norm here."""
+        return "l2"
 
     def _layer_problem(self, layer: str, task) -> "LayerProblem":
         """The problem of one layer (module docstring, item 7); constraints per layer, nothing switched by bounds."""
@@ -516,7 +510,7 @@ class RobustKoopmanMPC(KoopmanMPC):
         s, slacks, aux = None, [], []
         if tube:
             s = cp.Variable(T, nonneg=True, name="s")                        # distances to the data points
-            c_d, aux = self._distance_constraints(cp.vstack([S[:, :-1] - self.psi_tr_, U - self.u_tr_]), s)
+            c_d, aux = self.distance_.constraints(cp.vstack([S[:, :-1] - self.psi_tr_, U - self.u_tr_]), s)
             cons += c_d
         if incremental:
             s = cp.Variable(T, nonneg=True, name="s")                        # scaled distances to z_{t-1}
@@ -553,7 +547,7 @@ class RobustKoopmanMPC(KoopmanMPC):
                 slacks.append(nu)
         if tube and self.terminal_feasible_ and layer != "tube-prefix":
             # ||P^(1/2)(Psi_T - psi_st)|| <= ||P^(1/2)(S_T - psi_st)|| + sum_j ||P^(1/2) A^(T-1-j) E|| beta_j <= 1
-            bound, c_t, aux_t = self._terminal_bound(self.terminal_set_.sqrt_P() @ (S[:, T] - self.psi_st_))
+            bound, c_t, aux_t = self.distance_.terminal(self.terminal_set_.sqrt_P() @ (S[:, T] - self.psi_st_))
             cons += c_t
             aux += aux_t
             if layer == "":
@@ -844,7 +838,7 @@ class RobustKoopmanMPC(KoopmanMPC):
         if n_s and lp.s is not None and not conformal:
             # the plan's own tube: W s* with the least admissible s* (s has no cost, so the solver's s
             # may be any larger value; W >= 0 makes W s* <= W s, so the plan meets X + W s* <= q too)
-            s_plan = self._distance_bound(S[:, :-1] - self.psi_tr_.value, U - self.u_tr_.value)
+            s_plan = self.distance_.least(np.vstack([S[:, :-1] - self.psi_tr_.value, U - self.u_tr_.value]))
             backoffs[1:] = (self._W_value @ s_plan).reshape((n_s, self.horizon), order="F").T
         if layer == "tube-prefix":
             backoffs = backoffs[:prefix_k + 1]   # the plan claims its tube at k <= K only
@@ -1054,7 +1048,7 @@ class RobustKoopmanMPC(KoopmanMPC):
         ``Gamma_{i,t} + Gamma_{k,t} <= q_i + q_k``. With ``Gamma = W s``,
         ``W >= 0``, ``s_j >= 0`` and ``s_0 >= ||[Psi_0 - Psi_0^tr; u_0 - u_0^tr]||
         >= ||Psi_0 - Psi_0^tr||`` (``S_0 = Psi_0`` is given; the distance
-        bound of ``rkmpc-qp`` is larger still, :meth:`_distance_bound` with a
+        bound of ``rkmpc-qp`` is larger still, the distance part's ``least`` with a
         zero input part), every feasible point has
         ``(W[i,t,0] + W[k,t,0]) ||Psi_0 - Psi_0^tr|| <= q_i + q_k``. If that
         fails for some pair and ``t``, no plan exists: the robust layer
@@ -1077,7 +1071,7 @@ class RobustKoopmanMPC(KoopmanMPC):
                 pair_sum = pair_sum + s0 * (W0[self._pairs[0]] + W0[self._pairs[1]]).T
         else:
             d0 = psi - self.psi_tr_.value[:, 0]
-            s0 = float(self._distance_bound(d0[:, None], np.zeros((self.u_tr_.shape[0], 1)))[0])
+            s0 = float(self.distance_.least(np.vstack([d0[:, None], np.zeros((self.u_tr_.shape[0], 1))]))[0])
             pair_sum = self._pair_W0 * s0                                         # (T, pairs)
         excess = pair_sum > self._pairs[2] * (1 + 1e-9) + 1e-9
         bad = np.flatnonzero(np.any(excess, axis=1))
@@ -1162,7 +1156,7 @@ class RobustKoopmanMPC(KoopmanMPC):
           layers (12): ``Gamma = W s`` (Lipschitz), ``c_hat sigma`` (+ ``W s``
           with the incremental shape), the first step hard and the rest with
           slack ``sig >= 0`` (``soft-tube``), or with slack ``nu >= 0`` (``soft``);
-        * distances (Lipschitz tube, :meth:`_numeric_distance`): ``s_j >=
+        * distances (Lipschitz tube, the distance part's ``numeric_rows``): ``s_j >=
           ||[S_j - psi_tr_j; u_j - u_tr_j]||_2``, one second-order cone each;
           incremental shape: ``s_j >= ||([S_j; u_j] - z_prev) / scale||_inf``
           as ``2 (N + m)`` rows each; ``s >= 0``;
@@ -1203,7 +1197,7 @@ class RobustKoopmanMPC(KoopmanMPC):
                             axis=1)
         cz = np.concatenate([free[:T * N].reshape(T, N), np.zeros((T, n_in))], axis=1)
         if tube:
-            for name, size, sign in self._numeric_distance_vars(k):
+            for name, size, sign in self.distance_.numeric_vars(k, T):
                 add(name, size, sign)
         if n_s and layer == "soft-tube" and T > 1:
             add("sig", n_s * (T - 1))
@@ -1212,7 +1206,7 @@ class RobustKoopmanMPC(KoopmanMPC):
         if terminal and layer != "":
             add("sig_T", 1)
         if terminal:
-            for name, size, sign in self._numeric_terminal_vars(N):
+            for name, size, sign in self.distance_.numeric_terminal_vars(N):
                 add(name, size, sign)
         G_rows, h_rows, socs = [], [], []
 
@@ -1272,7 +1266,7 @@ class RobustKoopmanMPC(KoopmanMPC):
                 h_rows.append(-sgn * d)
         if tube:
             ztr = np.vstack([self.psi_tr_.value, self.u_tr_.value]).T               # (T, k)
-            lin, cones = self._numeric_distance(Mz, cz - ztr, layout, n)
+            lin, cones = self.distance_.numeric_rows(Mz, cz - ztr, layout, n, const=self._const)
             for G, h in lin:
                 G_rows.append(G)
                 h_rows.append(h)
@@ -1281,7 +1275,7 @@ class RobustKoopmanMPC(KoopmanMPC):
             Ph = self.terminal_set_.sqrt_P()
             vu = Ph @ pred[T * N:(T + 1) * N]                                        # P^(1/2) S_T = vu u + vc
             vc = Ph @ (free[T * N:(T + 1) * N] - self.psi_st_.value)
-            lin, cones, bound = self._numeric_terminal(vu, vc, layout, n)
+            lin, cones, bound = self.distance_.numeric_terminal(vu, vc, layout, n, self._Wterm_value)
             for G, h in lin:
                 G_rows.append(G)
                 h_rows.append(h)
@@ -1317,37 +1311,6 @@ class RobustKoopmanMPC(KoopmanMPC):
         b = [h, -lb[bnd]] + [hs for _, hs in socs]
         cones = [("nonneg", G.shape[0] + int(bnd.sum()))] + [("soc", hs.shape[0]) for _, hs in socs]
         return ConeData(H, f, np.vstack(A), np.concatenate(b), cones, c0), layout
-
-    def _numeric_distance_vars(self, k: int) -> list:
-        """Auxiliary variables ``(name, size, nonneg)`` of the distance bounds (none: one cone each here)."""
-        return []
-
-    def _numeric_distance(self, Mz, c, layout, n) -> tuple[list, list]:
-        """``s_j >= ||Mz_j u + c_j||_2`` as cones ``(G, h)`` with ``h - G x in SOC``; ``(linear rows, cones)``."""
-        T, k, nu_ = Mz.shape
-        i = layout["s"][0]
-        cones = []
-        for j in range(T):
-            G = np.zeros((k + 1, n))
-            G[0, i + j] = -1.0
-            G[1:, :nu_] = -Mz[j]
-            cones.append((G, np.concatenate([[0.0], c[j]])))
-        return [], cones
-
-    def _numeric_terminal_vars(self, N: int) -> list:
-        """Auxiliary variables of the terminal bound (none: a cone here)."""
-        return []
-
-    def _numeric_terminal(self, vu, vc, layout, n):
-        """``||vu u + vc||_2 + Wterm' s <= 1 (+ sig_T)`` as one cone; ``(linear rows, cones, None)``."""
-        nu_ = layout["u"][1]
-        G = np.zeros((vu.shape[0] + 1, n))
-        i, j = layout["s"]
-        G[0, i:j] = self._Wterm_value
-        if "sig_T" in layout:
-            G[0, layout["sig_T"][0]] = -1.0
-        G[1:, :nu_] = -vu
-        return [], [(G, np.concatenate([[1.0], vc]))], None
 
     def _before_solve(self, lp: "LayerProblem", psi) -> None:
         """Hook run before each layer's solve (``rkmpc-qp``: warm start)."""

@@ -6,7 +6,10 @@ instead of the second-order cone program after replacing the 2-norms with
 (:class:`~controllers.rkmpc.RobustKoopmanMPC`, ``rkmpc``), keeping every
 other part of it (tube weights ``W``, Lipschitz options, online refit,
 offset-free steady state, slack layers, fallbacks): only the two
-second-order-cone constraints of its problem change.
+second-order-cone constraints of its problem change. Those are the Lipschitz
+tube's distance part (:mod:`controllers.distance`): ``rkmpc`` holds the exact
+2-norm one, this controller the polyhedral one of its ``norm``; what it adds
+on its own is OSQP's warm start and iteration budget.
 
 The bound
 ---------
@@ -108,10 +111,10 @@ iterations and seeds 0-19 for the closed loop, both cases; OSQP 1.1.3):
 """
 from __future__ import annotations
 
-import cvxpy as cp
 import numpy as np
 
 from .mpc import solve_problem
+from .distance import norm_factor
 from .rkmpc import RobustKoopmanMPC
 
 __all__ = ["QPRobustKoopmanMPC", "norm_factor"]
@@ -121,15 +124,6 @@ NORMS = ("l1", "linf")
 #: Default OSQP options of ``rkmpc-qp`` (module docstring, "Iteration budget").
 OSQP_BUDGET = {"max_iter": 500}
 WARM_STARTS = ("shifted", "previous", "none")
-
-
-def norm_factor(norm: str, k: int) -> float:
-    """The ``c`` with ``||d||_2 <= c ||d||_norm`` for all ``d in R^k``: 1 for l1, ``sqrt(k)`` for linf."""
-    if norm == "l1":
-        return 1.0
-    if norm == "linf":
-        return float(np.sqrt(k))
-    raise ValueError(f"norm: expected one of {NORMS}, got {norm!r}")
 
 
 class QPRobustKoopmanMPC(RobustKoopmanMPC):
@@ -175,90 +169,8 @@ class QPRobustKoopmanMPC(RobustKoopmanMPC):
             if self.solver == "OSQP" and not lp.problem.is_qp():
                 raise RuntimeError(f"rkmpc-qp: the problem of layer {lp.layer!r} is not a QP")
 
-    def _distance_constraints(self, D, s):
-        k, T = D.shape
-        if self.norm == "l1":
-            a = cp.Variable((k, T), name="abs_dist")          # a_ij >= |d_ij|
-            return [D <= a, -a <= D, s >= cp.sum(a, axis=0)], [a]
-        t = cp.Variable(T, name="max_dist")                   # t_j >= ||d_j||_inf
-        tt = np.ones((k, 1)) @ cp.reshape(t, (1, T), order="C")
-        return [D <= tt, -tt <= D, s >= norm_factor("linf", k) * t], [t]
-
-    def _distance_bound(self, dpsi, du):
-        D = np.vstack([dpsi, du])
-        if self.norm == "l1":
-            return np.abs(D).sum(axis=0)
-        return norm_factor("linf", D.shape[0]) * np.abs(D).max(axis=0)
-
-    def _terminal_bound(self, v):
-        N = v.shape[0]
-        if self.norm == "l1":
-            b = cp.Variable(N, name="abs_terminal")
-            return cp.sum(b), [v <= b, -b <= v], [b]
-        tau = cp.Variable(name="max_terminal")
-        return norm_factor("linf", N) * tau, [v <= tau, -tau <= v], [tau]
-
-    # ------------------------------------------------------------ numeric layer
-    def _numeric_distance_vars(self, k: int) -> list:
-        T = self.horizon
-        return [("a", k * T, False)] if self.norm == "l1" else [("t", T, False)]
-
-    def _numeric_distance(self, Mz, c, layout, n):
-        """The bounds of :meth:`_distance_constraints` as rows ``G x <= h`` (``d_j = Mz_j u + c_j``)."""
-        T, k, nu_ = Mz.shape
-        D, d = Mz.reshape(k * T, nu_), c.ravel()                    # row j k + i: entry i of d_j
-        i_s = layout["s"][0]
-        out = []
-        if self.norm == "l1":
-            ia = layout["a"][0]
-            for sgn in (1.0, -1.0):                                # +-d_ij <= a_ij
-                G = np.zeros((k * T, n))
-                G[:, :nu_] = sgn * D
-                G[:, ia:ia + k * T] = -np.eye(k * T)
-                out.append((G, -sgn * d))
-            G = np.zeros((T, n))                                   # sum_i a_ij <= s_j
-            G[:, ia:ia + k * T] = np.kron(np.eye(T), np.ones((1, k)))
-            G[:, i_s:i_s + T] = -np.eye(T)
-            out.append((G, np.zeros(T)))
-            return out, []
-        it = layout["t"][0]
-        K = self._const("ones_blk", lambda: np.kron(np.eye(T), np.ones((k, 1))))
-        for sgn in (1.0, -1.0):                                    # +-d_ij <= t_j
-            G = np.zeros((k * T, n))
-            G[:, :nu_] = sgn * D
-            G[:, it:it + T] = -K
-            out.append((G, -sgn * d))
-        G = np.zeros((T, n))                                       # sqrt(k) t_j <= s_j
-        G[:, it:it + T] = norm_factor("linf", k) * np.eye(T)
-        G[:, i_s:i_s + T] = -np.eye(T)
-        out.append((G, np.zeros(T)))
-        return out, []
-
-    def _numeric_terminal_vars(self, N: int) -> list:
-        return [("b", N, False)] if self.norm == "l1" else [("tau", 1, False)]
-
-    def _numeric_terminal(self, vu, vc, layout, n):
-        """The bound of :meth:`_terminal_bound` on ``v = vu u + vc``: rows and the bound as ``(g, h)``, ``g x + h``."""
-        N, nu_ = vu.shape
-        out = []
-        g = np.zeros(n)
-        if self.norm == "l1":
-            i = layout["b"][0]
-            for sgn in (1.0, -1.0):                                # +-v <= b
-                G = np.zeros((N, n))
-                G[:, :nu_] = sgn * vu
-                G[:, i:i + N] = -np.eye(N)
-                out.append((G, -sgn * vc))
-            g[i:i + N] = 1.0
-        else:
-            i = layout["tau"][0]
-            for sgn in (1.0, -1.0):                                # +-v <= tau
-                G = np.zeros((N, n))
-                G[:, :nu_] = sgn * vu
-                G[:, i] = -1.0
-                out.append((G, -sgn * vc))
-            g[i] = norm_factor("linf", N)
-        return out, [], (g, 0.0)
+    def _distance_norm(self) -> str:
+        return self.norm           # the polyhedral distance part (controllers.distance): every layer a QP
 
     # ---------------------------------------------------------------- online
     def _solver_warm_start(self) -> bool:

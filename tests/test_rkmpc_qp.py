@@ -9,7 +9,8 @@ from rkmpc_bench import load_config
 from rkmpc_bench.controllers.mpc import solve_problem
 from rkmpc_bench.controllers.registry import make_controller
 from rkmpc_bench.controllers.rkmpc import RobustKoopmanMPC
-from rkmpc_bench.controllers.rkmpc_qp import QPRobustKoopmanMPC, norm_factor
+from rkmpc_bench.controllers.distance import norm_factor
+from rkmpc_bench.controllers.rkmpc_qp import QPRobustKoopmanMPC
 from rkmpc_bench.data import collect
 from rkmpc_bench import make_env
 
