@@ -132,7 +132,8 @@ import numpy as np
 
 __all__ = ["response_gains", "response_shape", "incremental_weights", "incremental_shape", "scaled_distance",
            "data_scale", "incremental_scores", "heldout_records", "segment_score", "heldout_segments", "calibration_scores", "empirical_shape",
-           "conformal_quantile", "AdaptiveConformal", "OnlineCalibration", "prediction_skill"]
+           "conformal_quantile", "AdaptiveConformal", "OnlineCalibration", "CalibratedTube", "CONFORMAL_SHAPES",
+           "prediction_skill"]
 
 #: At most this many calibration folds (refits) however many trajectories there are.
 MAX_FOLDS = 20
@@ -591,6 +592,146 @@ class OnlineCalibration:
             else:
                 keep.append(seg)
         self._open = keep
+
+
+
+#: The shapes of the calibrated tube: fixed per row and step, or growing with the plan's distance.
+CONFORMAL_SHAPES = ("response", "empirical", "incremental")
+
+
+class CalibratedTube:
+    """The calibrated tube of ``rkmpc`` (``tube="conformal"``) as one part: the back-off *values* and their calibration.
+
+    The controller's formulation turns the values into constraints (``X +
+    Gamma <= q`` with ``Gamma = gamma + W s``); this part decides them, with
+    one contract:
+
+    * :meth:`fit` -- offline: the calibration scores of the held-out training
+      segments and their conformal quantile (the module docstring's split /
+      cross conformal), for the shape in use;
+    * :meth:`reset` -- an episode starts: adaptive conformal inference from
+      the offline scores and a fresh :class:`OnlineCalibration`;
+    * :meth:`refresh` -- the model changed: the shape's gains for the new ``A``;
+    * :meth:`backoff` -- the values for this step: the constant part
+      ``gamma (n_s, T)`` and, with the incremental shape, the weights
+      ``W (n_s T, T)`` of the distances ``s``, from the current threshold;
+    * :meth:`info` -- the per-run figures.
+
+    Parameters
+    ----------
+    alpha : float
+        Target miscoverage (share of plans whose tube may fail).
+    aci_gamma : float
+        Step size of adaptive conformal inference (0: split conformal only).
+    shape : {"incremental", "response", "empirical"}
+        The shape of the back-offs (module docstring).
+    floor : float
+        ``delta0`` of the incremental shape.
+
+    Attributes
+    ----------
+    scores_ : ndarray
+        Offline calibration scores.
+    threshold_ : float
+        Their ``1 - alpha`` conformal quantile (the offline ``c_hat``).
+    first_step_threshold_ : float
+        Incremental shape: the response shape's threshold, for an episode's
+        first step (no realised residual, no previous point yet).
+    scale_ : ndarray
+        Incremental shape: the data scale of the distances (:func:`data_scale`).
+    gains_, sigma_ : ndarray (n_s, T)
+        The response gains ``G`` and the shape ``sigma`` of the current model.
+    W_inc_ : ndarray (n_s T, T)
+        Incremental shape: :func:`incremental_weights` of ``gains_``.
+    c_hat_ : float
+        The threshold of the last :meth:`backoff` (ACI's, before the first-step substitute).
+    aci_ : AdaptiveConformal
+    calibration_ : OnlineCalibration
+    """
+
+    def __init__(self, alpha: float = 0.05, aci_gamma: float = 0.005, shape: str = "incremental", floor: float = 0.1):
+        if shape not in CONFORMAL_SHAPES:
+            raise ValueError(f"conformal_shape: expected one of {list(CONFORMAL_SHAPES)}, got {shape!r}")
+        self.alpha, self.aci_gamma, self.shape, self.floor = alpha, aci_gamma, shape, floor
+
+    @property
+    def incremental(self) -> bool:
+        """Whether the back-offs grow with the plan's distance (``W s``), i.e. the incremental shape."""
+        return self.shape == "incremental"
+
+    def fit(self, model, P, ridge: float, horizon: int, segments=None) -> "CalibratedTube":
+        """Calibrate on the held-out segments of ``model``'s training data (:func:`heldout_records`)."""
+        m, T = model, int(horizon)
+        self.horizon = T
+        rows = P @ m.C_
+        G = response_gains(m.A_, m.E_, rows, T)
+        sigma = np.cumsum(G, axis=1)                                # response_shape
+        shape = "response" if self.incremental else self.shape
+        scores, self.empirical_shape_ = calibration_scores(m, P, ridge, T, sigma, shape=shape, return_shape=True,
+                                                           segments=segments)
+        if self.incremental:
+            # the first step of an episode has no realised residual: the response shape's threshold serves it
+            self.first_step_threshold_ = conformal_quantile(scores, self.alpha)
+            self.scale_ = data_scale(m)
+            scores = incremental_scores(m, P, ridge, T, G, self.scale_, self.floor, segments=segments)
+        self.scores_ = scores
+        self.threshold_ = conformal_quantile(self.scores_, self.alpha)
+        return self
+
+    def reset(self, P, C) -> None:
+        """Start an episode: ACI from the offline scores, no open segment."""
+        self.aci_ = AdaptiveConformal(self.alpha, self.aci_gamma, self.scores_)
+        self.calibration_ = OnlineCalibration(self.aci_, P, C, self.horizon,
+                                              floor=self.floor if self.incremental else None,
+                                              scale=self.scale_ if self.incremental else None)
+
+    def refresh(self, A, E, rows) -> None:
+        """The shape of the model ``(A, E)`` along ``rows = P C`` (the empirical shape stays the one fitted)."""
+        if self.shape == "empirical":
+            self.sigma_ = self.empirical_shape_
+            return
+        self.gains_ = response_gains(A, E, rows, self.horizon)
+        self.sigma_ = np.cumsum(self.gains_, axis=1)
+        if self.incremental:
+            self.W_inc_ = incremental_weights(self.gains_)
+
+    def backoff(self, incremental_now: bool) -> tuple[np.ndarray, np.ndarray | None]:
+        """``(gamma, W)``: ``Gamma = gamma + W s``, from the current threshold (finite, capped at 1e12 for solvers).
+
+        With the incremental shape and a previous point (``incremental_now``)
+        ``gamma = c_hat delta0 sigma`` and ``W = c_hat W_inc``; at an episode's
+        first step (no previous point) the response shape with its own
+        calibrated threshold stands in (``W = 0``; that step is not
+        certified). Other shapes: ``gamma = c_hat sigma``, ``W = None``.
+        """
+        c_hat = self.aci_.threshold
+        self.c_hat_ = c_hat
+        if self.incremental and not incremental_now:
+            c_hat = self.first_step_threshold_
+        factor = self.floor if incremental_now else 1.0
+        with np.errstate(invalid="ignore", over="ignore"):
+            gamma = (np.maximum(c_hat, 0.0) * factor * self.sigma_ if np.isfinite(c_hat)
+                     else np.full_like(self.sigma_, 1e12))
+        gamma = np.clip(np.nan_to_num(gamma, nan=1e12, posinf=1e12), 0.0, 1e12)
+        if not self.incremental:
+            return gamma, None
+        W = self.W_inc_ * max(c_hat, 0.0) if incremental_now and np.isfinite(c_hat) else np.zeros_like(self.W_inc_)
+        return gamma, np.clip(np.nan_to_num(W, nan=1e12, posinf=1e12), 0.0, 1e12)
+
+    def info(self) -> dict:
+        """Per-run figures: calibration size, offline and final thresholds and levels, ACI's misses and caps."""
+        aci = getattr(self, "aci_", None)
+        cal = getattr(self, "calibration_", None)
+        return {
+            "alpha": self.alpha,
+            "calibration_scores": int(np.size(self.scores_)),
+            "c_hat_offline": float(self.threshold_),
+            "c_hat_final": float(aci.threshold) if aci is not None else float("nan"),
+            "alpha_final": float(aci.alpha_t) if aci is not None else float("nan"),
+            "aci_updates": int(aci.updates) if aci is not None else 0,
+            "aci_miss_rate": (aci.misses / aci.updates) if aci is not None and aci.updates else float("nan"),
+            "aci_capped_steps": int(cal.capped_steps) if cal is not None else 0,
+        }
 
 
 def prediction_skill(model, ridge: float, T: int, segments: list | None = None) -> float:

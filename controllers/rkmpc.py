@@ -151,8 +151,7 @@ from .base import StepStats
 from .distance import DISTANCES
 from .mpc import KoopmanMPC, assign, matrix_sqrt
 from .solvers import SOLVERS, ConeData, QPData, SolverSettings
-from .conformal import (AdaptiveConformal, OnlineCalibration, calibration_scores, conformal_quantile, data_scale, heldout_records,
-                        incremental_scores, incremental_weights, prediction_skill, response_gains, scaled_distance)
+from .conformal import CONFORMAL_SHAPES, CalibratedTube, heldout_records, prediction_skill, scaled_distance
 from .tube import one_step_covered, opposite_row_pairs, tube_matrices
 
 __all__ = ["RobustKoopmanMPC", "FALLBACK_LAYERS", "FORMULATIONS", "TUBES", "LayerProblem"]
@@ -176,9 +175,6 @@ LIPSCHITZ = ("lower", "scaled", "validated")
 
 #: Where the back-offs come from: the Lipschitz response tube (:mod:`.tube`) or calibrated residuals (:mod:`.conformal`).
 TUBES = ("lipschitz", "conformal")
-
-#: The shapes of the calibrated tube (:mod:`.conformal`): fixed per row and step, or growing with the plan's distance.
-CONFORMAL_SHAPES = ("response", "empirical", "incremental")
 
 
 @dataclass
@@ -374,22 +370,12 @@ class RobustKoopmanMPC(KoopmanMPC):
         segments = heldout_records(m, self.ridge_, self.horizon)   # the folds refitted once for all three uses
         self.prediction_skill_ = prediction_skill(m, self.ridge_, self.horizon, segments=segments)
         self.model_trusted_ = not (self.prediction_skill_ > 1.0)
+        # item 8: the calibrated tube is its own part (conformal.CalibratedTube): calibration, shape, back-off values
+        self.calibrated_tube_ = None
         if self.tube == "conformal":
-            task = dataset.task
-            rows = task.P @ m.C_
-            G = response_gains(m.A_, m.E_, rows, self.horizon)
-            sigma = np.cumsum(G, axis=1)                                # response_shape
-            shape = "response" if self.conformal_shape == "incremental" else self.conformal_shape
-            scores, self.shape_ = calibration_scores(m, task.P, self.ridge_, self.horizon, sigma, shape=shape,
-                                                     return_shape=True, segments=segments)
-            if self.conformal_shape == "incremental":
-                # the first step of an episode has no realised residual: the response shape's threshold serves it
-                self.first_step_threshold_ = conformal_quantile(scores, self.alpha)
-                self.scale_ = data_scale(m)
-                scores = incremental_scores(m, task.P, self.ridge_, self.horizon, G, self.scale_, self.conformal_floor,
-                                            segments=segments)
-            self.calibration_scores_ = scores
-            self.calibration_threshold_ = conformal_quantile(self.calibration_scores_, self.alpha)
+            self.calibrated_tube_ = CalibratedTube(self.alpha, self.aci_gamma, self.conformal_shape,
+                                                   self.conformal_floor).fit(m, dataset.task.P, self.ridge_,
+                                                                             self.horizon, segments=segments)
 
     def _fit_terminal(self, dataset) -> None:
         from .terminal import robust_invariant_ellipsoid
@@ -514,9 +500,10 @@ class RobustKoopmanMPC(KoopmanMPC):
             cons += c_d
         if incremental:
             s = cp.Variable(T, nonneg=True, name="s")                        # scaled distances to z_{t-1}
-            n_z = self.scale_.size
+            scale = self.calibrated_tube_.scale_
+            n_z = scale.size
             Zc = cp.vstack([S[:, :-1], U]) - cp.reshape(self.z_prev_, (n_z, 1), order="F") @ np.ones((1, T))
-            D = cp.multiply(1.0 / self.scale_[:, None], Zc)
+            D = cp.multiply(1.0 / scale[:, None], Zc)
             s_row = np.ones((n_z, 1)) @ cp.reshape(s, (1, T), order="F")
             cons += [D <= s_row, -D <= s_row]
         if n_s:
@@ -575,12 +562,7 @@ class RobustKoopmanMPC(KoopmanMPC):
         self.coverage_hits_, self.coverage_steps_ = 0, 0
         self.terminal_stale_steps_ = 0
         if self.tube == "conformal":
-            self.aci_ = AdaptiveConformal(self.alpha, self.aci_gamma, self.calibration_scores_)
-            # the tube's online calibration is its own part (conformal.OnlineCalibration): segments, scores, ACI
-            incremental = self.z_prev_ is not None
-            self.calibration_ = OnlineCalibration(self.aci_, task.P, m.C_, T,
-                                                  floor=self.conformal_floor if incremental else None,
-                                                  scale=self.scale_ if incremental else None)
+            self.calibrated_tube_.reset(task.P, m.C_)   # ACI and the online calibration (segments, scores)
         self._refresh_model()
 
     # the online part's current model and pool (:class:`rkmpc_bench.online.OnlineData`), read-only here
@@ -620,13 +602,7 @@ class RobustKoopmanMPC(KoopmanMPC):
         rows = task.P @ self.model_.C_ if task.P.shape[0] else np.zeros((1, A.shape[0]))
         if self.tube == "conformal":
             # the response and incremental shapes follow the refitted model; the empirical one is fixed at fit
-            if self.conformal_shape == "empirical":
-                self.sigma_ = self.shape_
-            else:
-                self.gains_ = response_gains(A, self.model_.E_, rows, self.horizon)
-                self.sigma_ = np.cumsum(self.gains_, axis=1)
-                if self.conformal_shape == "incremental":
-                    self._W_inc = incremental_weights(self.gains_)
+            self.calibrated_tube_.refresh(A, self.model_.E_, rows)
             self._set_conformal_backoff()   # no layer holds the Lipschitz tube: its coefficients are not needed
         else:
             self._refresh_lipschitz_tube(A, rows)
@@ -655,30 +631,19 @@ class RobustKoopmanMPC(KoopmanMPC):
         return self.z_prev_ is not None and self.psi_ is not None
 
     def _set_conformal_backoff(self) -> None:
-        """``Gamma = c_hat sigma`` (or ``c_hat (delta0 sigma + W s)``) from the current threshold and shape.
-
-        Capped finite for the solver. With the incremental shape the constant
-        part is ``c_hat delta0 sigma`` and ``W = c_hat W_inc``; at an
-        episode's first step (no realised residual, so no ``z_{t-1}``) the
-        response shape with its own calibrated threshold stands in, and that
-        step is not certified.
-        """
-        c_hat = self.aci_.threshold
-        self.c_hat_ = c_hat
+        """Push the calibrated tube's back-off values (:meth:`~.conformal.CalibratedTube.backoff`) into the problems."""
         incremental = self._incremental_now()
-        if self.z_prev_ is not None and not incremental:
-            c_hat = self.first_step_threshold_
-        factor = self.conformal_floor if incremental else 1.0
-        with np.errstate(invalid="ignore", over="ignore"):
-            gamma = (np.maximum(c_hat, 0.0) * factor * self.sigma_ if np.isfinite(c_hat)
-                     else np.full_like(self.sigma_, 1e12))
-        self._gamma_value = np.clip(np.nan_to_num(gamma, nan=1e12, posinf=1e12), 0.0, 1e12)
+        self._gamma_value, W = self.calibrated_tube_.backoff(incremental)
         assign(self.backoff_, self._gamma_value)
-        if self.z_prev_ is not None:
-            W = self._W_inc * max(c_hat, 0.0) if incremental and np.isfinite(c_hat) else np.zeros_like(self._W_inc)
-            self._W_value = np.clip(np.nan_to_num(W, nan=1e12, posinf=1e12), 0.0, 1e12)
+        if W is not None:
+            self._W_value = W
             assign(self.W_, self._W_value)
             self._backoff_incremental = incremental
+
+    # the calibrated tube's figures that the layers read (:class:`~.conformal.CalibratedTube`)
+    c_hat_ = property(lambda self: self.calibrated_tube_.c_hat_, doc="The calibrated tube's current threshold.")
+    aci_ = property(lambda self: self.calibrated_tube_.aci_, doc="Adaptive conformal inference of this episode.")
+    calibration_ = property(lambda self: self.calibrated_tube_.calibration_, doc="The online calibration.")
 
     def _update_steady_state(self) -> None:
         offset = self.offset_ if self.offset_free else None
@@ -829,7 +794,8 @@ class RobustKoopmanMPC(KoopmanMPC):
             if n_s and layer in ("", "tube-prefix", "soft-tube"):
                 backoffs[1:] = self._gamma_value.T
                 if self.z_prev_ is not None:   # the plan's own incremental tube (W >= 0: the least s is the plan's)
-                    s_plan = scaled_distance(np.vstack([S[:, :-1], U]).T, self.z_prev_.value, self.scale_)
+                    s_plan = scaled_distance(np.vstack([S[:, :-1], U]).T, self.z_prev_.value,
+                                             self.calibrated_tube_.scale_)
                     backoffs[1:] += (self._W_value @ s_plan).reshape((n_s, self.horizon), order="F").T
         else:
             z0 = np.concatenate([psi, U[:, 0]])
@@ -960,7 +926,8 @@ class RobustKoopmanMPC(KoopmanMPC):
         if self.tube == "conformal":
             g1 = self._gamma_value[:, 0]
             if self.z_prev_ is not None:
-                s0 = scaled_distance(np.concatenate([psi, U[:, 0]]), self.z_prev_.value, self.scale_)[0]
+                s0 = scaled_distance(np.concatenate([psi, U[:, 0]]), self.z_prev_.value,
+                                     self.calibrated_tube_.scale_)[0]
                 g1 = g1 + self._W_value[:task.P.shape[0], 0] * s0
         else:
             z0 = np.concatenate([psi, U[:, 0]])
@@ -990,10 +957,11 @@ class RobustKoopmanMPC(KoopmanMPC):
             return
         A, B = self._assembled()
         incremental = self.z_prev_ is not None
-        self.calibration_.open(psi.copy(), A=A, B=B, Ed=self.model_.E_ @ self.offset_, sigma=self.sigma_,
-                               c=self.c_hat_,
+        tube = self.calibrated_tube_
+        self.calibration_.open(psi.copy(), A=A, B=B, Ed=self.model_.E_ @ self.offset_, sigma=tube.sigma_,
+                               c=tube.c_hat_,
                                z_prev=np.concatenate([self.psi_, self.u_prev_]) if incremental else None,
-                               gains=self.gains_ if incremental else None)
+                               gains=tube.gains_ if incremental else None)
 
     def _set_hessian(self, pred) -> None:
         """Condensed cost, part 1 (per model change): ``H = Bx' Qbar Bx + Rbar``.
@@ -1066,7 +1034,7 @@ class RobustKoopmanMPC(KoopmanMPC):
             if self.z_prev_ is not None and self._incremental_now():
                 # + (W[i,t,0] + W[k,t,0]) s_0 with s_0 >= ||(Psi_t - Psi_{t-1}) / scale||_inf (S_0 = Psi_t is given)
                 N = psi.shape[0]
-                s0 = float(np.max(np.abs((psi - self.z_prev_.value[:N]) / self.scale_[:N])))
+                s0 = float(np.max(np.abs((psi - self.z_prev_.value[:N]) / self.calibrated_tube_.scale_[:N])))
                 W0 = self._W_value[:, 0].reshape((g.shape[0], self.horizon), order="F")
                 pair_sum = pair_sum + s0 * (W0[self._pairs[0]] + W0[self._pairs[1]]).T
         else:
@@ -1254,7 +1222,7 @@ class RobustKoopmanMPC(KoopmanMPC):
             h_rows.append(h)
         if incremental:
             # |([S_j; u_j] - z_prev) / scale| <= s_j, entrywise
-            inv = 1.0 / self.scale_
+            inv = 1.0 / self.calibrated_tube_.scale_
             D = (Mz * inv[None, :, None]).reshape(k * T, nu_)
             d = ((cz - self.z_prev_.value[None, :]) * inv[None, :]).ravel()
             K = self._const("ones_blk", lambda: np.kron(np.eye(T), np.ones((k, 1))))
@@ -1345,17 +1313,7 @@ class RobustKoopmanMPC(KoopmanMPC):
             "model_trusted": bool(getattr(self, "model_trusted_", True)),
         })
         if self.tube == "conformal":
-            aci = getattr(self, "aci_", None)
-            info.update({
-                "alpha": self.alpha,
-                "calibration_scores": int(np.size(self.calibration_scores_)),
-                "c_hat_offline": float(self.calibration_threshold_),
-                "c_hat_final": float(aci.threshold) if aci is not None else float("nan"),
-                "alpha_final": float(aci.alpha_t) if aci is not None else float("nan"),
-                "aci_updates": int(aci.updates) if aci is not None else 0,
-                "aci_miss_rate": (aci.misses / aci.updates) if aci is not None and aci.updates else float("nan"),
-                "aci_capped_steps": int(cal.capped_steps) if cal is not None else 0,
-            })
+            info.update(self.calibrated_tube_.info())
         if hasattr(self, "A_data_"):
             A = self._A_full()
             info["A_norm_final"] = float(np.linalg.norm(A, 2))

@@ -297,10 +297,11 @@ def test_incremental_rkmpc_plans_meet_their_own_tube(tiny_config):
             robust_steps += 1
             assert st.extra["certified"]
             S, U = ctrl._last_S, ctrl.plan_
-            s = scaled_distance(np.vstack([S[:, :-1], U]).T, z_prev, ctrl.scale_)
+            tube = ctrl.calibrated_tube_
+            s = scaled_distance(np.vstack([S[:, :-1], U]).T, z_prev, tube.scale_)
             n_s = task.P.shape[0]
-            expect = ctrl.c_hat_ * (ctrl.conformal_floor * ctrl.sigma_
-                                    + (ctrl._W_inc @ s).reshape((n_s, ctrl.horizon), order="F"))
+            expect = ctrl.c_hat_ * (ctrl.conformal_floor * tube.sigma_
+                                    + (tube.W_inc_ @ s).reshape((n_s, ctrl.horizon), order="F"))
             np.testing.assert_allclose(st.backoffs[1:].T, expect, rtol=1e-9, atol=1e-12)
             X = task.P @ st.planned_states[1:].T
             assert np.all(X + st.backoffs[1:].T <= task.q[:, None] + 1e-6)
@@ -309,3 +310,60 @@ def test_incremental_rkmpc_plans_meet_their_own_tube(tiny_config):
             break
     env.close()
     assert robust_steps >= 10
+
+
+def _toy_model():
+    from rkmpc_bench import Task, box_polytope
+    from rkmpc_bench.data import Dataset, Trajectory
+    from rkmpc_bench.koopman import KoopmanModel
+    rng = np.random.default_rng(7)
+    P, q = box_polytope([-5, -5], [5, 5])
+    H, g = box_polytope([-1], [1])
+    task = Task(P, q, H, g, target=[0.0, 0.0], dt=0.1, state_names=("a", "b"), input_names=("u",))
+    trajs = []
+    for _ in range(5):
+        x = rng.uniform(-1, 1, 2)
+        xs, us = [x], []
+        for _ in range(8):
+            u = rng.uniform(-1, 1, 1)
+            x = np.array([x[0] + 0.1 * x[1], x[1] - 0.1 * np.sin(x[0]) + 0.1 * u[0]])
+            xs.append(x)
+            us.append(u)
+        trajs.append(Trajectory(np.array(xs), np.array(us)))
+    ds = Dataset(tuple(trajs), task)
+    return KoopmanModel(d_x=1, d_u=1, ridge=0.01).fit(ds), task
+
+
+def test_calibrated_tube_values_follow_the_shape_and_threshold():
+    """The part's back-off values: Gamma = c_hat sigma (response); c_hat (delta0 sigma + W_inc s) (incremental),
+    with the response threshold and W = 0 at an episode's first step; an infinite threshold is capped finite."""
+    from rkmpc_bench.controllers.conformal import CalibratedTube, incremental_weights, response_gains
+    model, task = _toy_model()
+    T = 4
+    rows = task.P @ model.C_
+    G = response_gains(model.A_, model.E_, rows, T)
+    for shape in ("response", "incremental"):
+        tube = CalibratedTube(alpha=0.2, aci_gamma=0.0, shape=shape, floor=0.1).fit(model, task.P, 0.01, T)
+        assert np.isfinite(tube.threshold_) and tube.threshold_ == conformal_quantile(tube.scores_, 0.2)
+        tube.reset(task.P, model.C_)
+        tube.refresh(model.A_, model.E_, rows)
+        np.testing.assert_allclose(tube.sigma_, np.cumsum(G, axis=1))
+        c = tube.aci_.threshold
+        gamma, W = tube.backoff(incremental_now=shape == "incremental")
+        if shape == "response":
+            assert W is None
+            np.testing.assert_allclose(gamma, c * tube.sigma_)
+        else:
+            np.testing.assert_allclose(gamma, c * 0.1 * tube.sigma_)
+            np.testing.assert_allclose(W, c * incremental_weights(G))
+            gamma0, W0 = tube.backoff(incremental_now=False)         # first step: the response threshold
+            np.testing.assert_allclose(gamma0, tube.first_step_threshold_ * tube.sigma_)
+            assert not W0.any()
+        assert tube.c_hat_ == c
+        tube.scores_ = np.array([])                                    # no scores: ACI's threshold is infinite
+        tube.reset(task.P, model.C_)
+        gamma_inf, W_inf = tube.backoff(incremental_now=shape == "incremental")
+        assert np.isinf(tube.c_hat_) and np.all(gamma_inf == 1e12)   # capped finite: the robust layer is infeasible
+        assert W_inf is None or not W_inf.any()
+    with pytest.raises(ValueError, match="conformal_shape"):
+        CalibratedTube(shape="gaussian")

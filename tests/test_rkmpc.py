@@ -262,7 +262,7 @@ def _prefix_feasible(c, K) -> bool:
     S = cp.reshape(c.free_.value + c.pred_.value @ cp.vec(U, order="F"), (N, T + 1), order="F")
     s = cp.Variable(T, nonneg=True)
     Z = cp.vstack([S[:, :-1], U]) - c.z_prev_.value[:, None] @ np.ones((1, T))
-    D = cp.multiply(1.0 / c.scale_[:, None], Z)
+    D = cp.multiply(1.0 / c.calibrated_tube_.scale_[:, None], Z)
     cons = [task.H @ U <= task.g[:, None] @ np.ones((1, T)), D <= np.ones((D.shape[0], 1)) @ s[None, :],
             -D <= np.ones((D.shape[0], 1)) @ s[None, :]]
     X = task.P @ c.model_.C_ @ S[:, 1:]
@@ -403,8 +403,8 @@ def test_tube_infeasibility_certificate_is_sound(case, tube):
     wide = {"lipschitz": "scaled", "lipschitz_factor": 20.0} if tube == "lipschitz" else {}
     c = RobustKoopmanMPC(tube=tube, **wide).fit(ds)                        # a wide tube: certificates happen
     if tube == "conformal":   # (a calibrated tube cannot be widened by a parameter: its scores are scaled here)
-        c.calibration_scores_ = 100.0 * c.calibration_scores_
-        c.first_step_threshold_ *= 100.0
+        c.calibrated_tube_.scores_ = 100.0 * c.calibrated_tube_.scores_
+        c.calibrated_tube_.first_step_threshold_ *= 100.0
     obs, _ = env.reset(options={"initial_state": x0, "target": tgt})
     c.reset(obs, env.unwrapped.task)
     certified = 0
