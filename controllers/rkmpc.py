@@ -144,7 +144,7 @@ import numpy as np
 
 from dataclasses import dataclass, field
 
-from rkmpc_bench.koopman import LipschitzPool, free_response, prediction_matrix, steady_state, validated_lipschitz
+from rkmpc_bench.koopman import free_response, prediction_matrix, steady_state
 from rkmpc_bench.online import ONLINE_MODES, RIDGE_RULES, OnlineData
 
 from .base import StepStats
@@ -152,7 +152,7 @@ from .distance import DISTANCES
 from .mpc import KoopmanMPC, assign, matrix_sqrt
 from .solvers import SOLVERS, ConeData, QPData, SolverSettings
 from .conformal import CONFORMAL_SHAPES, CalibratedTube, heldout_records, prediction_skill, scaled_distance
-from .tube import one_step_covered, opposite_row_pairs, tube_matrices
+from .tube import LIPSCHITZ, LipschitzTube, opposite_row_pairs
 
 __all__ = ["RobustKoopmanMPC", "FALLBACK_LAYERS", "FORMULATIONS", "TUBES", "LayerProblem"]
 
@@ -169,9 +169,6 @@ FORMULATIONS = ("numeric", "cvxpy", "sparse", "condensed")
 
 #: When the model is not trusted (module docstring, item 8).
 UNTRUSTED = ("auto", "fallback", "safe-default")
-
-#: How ``L_eps`` of the Lipschitz tube is obtained (module docstring, item 3).
-LIPSCHITZ = ("lower", "scaled", "validated")
 
 #: Where the back-offs come from: the Lipschitz response tube (:mod:`.tube`) or calibrated residuals (:mod:`.conformal`).
 TUBES = ("lipschitz", "conformal")
@@ -352,14 +349,14 @@ class RobustKoopmanMPC(KoopmanMPC):
     # --------------------------------------------------------------- offline
     def _fit_extra(self, dataset) -> None:
         m = self.model_
-        self.L_lower_ = float(m.lipschitz_lower_bound())
-        if self.lipschitz == "validated":
-            base = validated_lipschitz(dataset, self.d_x, self.d_u, self.ridge_, self.history, self.relative_)
-        else:
-            base = self.L_lower_
-        self.L_offline_ = self.lipschitz_factor * base
-        if not np.isfinite(self.L_offline_):
-            raise ValueError("L_eps: the Lipschitz estimate is infinite (duplicate data points with different errors)")
+        # items 1, 3: the Lipschitz tube is its own part (tube.LipschitzTube): L, its online growth, W, coverage
+        self.lipschitz_tube_ = None
+        if self.tube == "lipschitz":
+            self.lipschitz_tube_ = LipschitzTube(self.lipschitz, self.lipschitz_factor, self.online_lipschitz).fit(
+                m, dataset, self.ridge_, self.d_x, self.d_u, self.history, self.relative_)
+            self.L_lower_, self.L_offline_ = self.lipschitz_tube_.L_lower_, self.lipschitz_tube_.L_offline_
+        else:   # the calibrated tube has no L: (9) is reported as a diagnostic only
+            self.L_lower_ = self.L_offline_ = float(m.lipschitz_lower_bound())
         # the online update (item 4) is its own part: the pool of transitions and the exact refit on it
         self.online_data_ = OnlineData(self.online, self.online_ridge).fit(m, self.ridge_)
         self.terminal_feasible_ = None
@@ -555,11 +552,9 @@ class RobustKoopmanMPC(KoopmanMPC):
         self.target_ = task.target.copy()
         self.x_ref_.value = np.tile(task.target[:, None], (1, T))
         self.online_data_.reset()
-        self._lip_pool = LipschitzPool(self.pool_Z_) if self.online == "refit" and self.tube == "lipschitz" else None
-        self.L_ = self.L_offline_
+        if self.lipschitz_tube_ is not None:
+            self.lipschitz_tube_.reset(self.online_data_)   # L = L_offline, no plan recorded
         self.offset_ = np.zeros(m.C_.shape[0])
-        self._prev = None  # (z_t, eps_sur_0, z_tr_0, L) of the last step, for coverage
-        self.coverage_hits_, self.coverage_steps_ = 0, 0
         self.terminal_stale_steps_ = 0
         if self.tube == "conformal":
             self.calibrated_tube_.reset(task.P, m.C_)   # ACI and the online calibration (segments, scores)
@@ -610,7 +605,7 @@ class RobustKoopmanMPC(KoopmanMPC):
 
     def _refresh_lipschitz_tube(self, A, rows) -> None:
         """The Lipschitz tube's coefficients ``W`` (and the terminal gains) for the current model and ``L``."""
-        tm = tube_matrices(A, self.model_.E_, rows, self.L_, self.horizon)
+        tm = self.lipschitz_tube_.refresh(A, self.model_.E_, rows, self.horizon)
         self.tube_ = tm
         self._W_value = tm.W_stacked()  # computed once per model/L change
         if self._pairs[0].size:   # (T, pairs): W[i, t, 0] + W[i', t, 0] for the certificate in _tube_infeasible
@@ -666,31 +661,13 @@ class RobustKoopmanMPC(KoopmanMPC):
             self.calibration_.score(x, self.u_prev_)
             if self.aci_.threshold != self.c_hat_:
                 self._set_conformal_backoff()
-        elif self._prev is not None:
-            z_prev, eps0, ztr0, L = self._prev
-            ok, _, _ = one_step_covered(err, eps0, z_prev, ztr0, L)
-            self.coverage_hits_ += int(ok)
-            self.coverage_steps_ += 1
         self.offset_ = err
         changed = online.add(z, x, err)     # "refit": every pool error recomputed under the refitted model
-        if self.online in ("errors", "refit"):
-            if changed:
-                self.offset_ = online.E_[-1].copy()         # the error under the refitted model
-                if self._lip_pool is not None:
-                    self._lip_pool.add(z)                   # (9) over the pool, z-distances kept
-                    L_pool = self._lip_pool.bound(self.pool_E_)
-                else:                                       # conformal tube: L plays no part
-                    L_pool = 0.0
-            else:
-                new = self.pool_Z_[:-1]
-                dz = np.linalg.norm(new - z, axis=1)
-                de = np.linalg.norm(self.pool_E_[:-1] - err, axis=1)
-                ok = dz > 0
-                L_pool = float(np.max(de[ok] / dz[ok])) if np.any(ok) else 0.0
-            L_new = max(self.L_, self.lipschitz_factor * L_pool) if self.online_lipschitz else self.L_
-            if np.isfinite(L_new) and L_new != self.L_:
-                self.L_ = L_new
-                changed = True
+        if changed:
+            self.offset_ = online.E_[-1].copy()             # the error under the refitted model
+        if self.lipschitz_tube_ is not None:
+            # the recorded plan's one-step coverage, and L raised by the enlarged pool (items 3, 4)
+            changed = self.lipschitz_tube_.observe(z, err, online, changed) or changed
         if changed:
             self._refresh_model()
         elif self.offset_free:
@@ -727,7 +704,7 @@ class RobustKoopmanMPC(KoopmanMPC):
             if conformal:
                 self._start_segment(psi)
             self._force_safe = True
-            self._prev = None
+            self._forget_plan()
             self._last_S = None
             return None, StepStats(0.0, "untrusted_model", extra={"certified": False, "robust": False})
         if conformal:
@@ -778,7 +755,7 @@ class RobustKoopmanMPC(KoopmanMPC):
                 break
         else:
             self._last_S = None
-            self._prev = None
+            self._forget_plan()
             self._answered = None
             if conformal:
                 self._start_segment(psi)
@@ -800,7 +777,7 @@ class RobustKoopmanMPC(KoopmanMPC):
         else:
             z0 = np.concatenate([psi, U[:, 0]])
             z0_tr = np.concatenate([self.psi_tr_.value[:, 0], self.u_tr_.value[:, 0]])
-            self._prev = (z0, self.eps_sur_.value[:, 0].copy(), z0_tr, self.L_)
+            self.lipschitz_tube_.record_plan(z0, self.eps_sur_.value[:, 0].copy(), z0_tr)
         if n_s and lp.s is not None and not conformal:
             # the plan's own tube: W s* with the least admissible s* (s has no cost, so the solver's s
             # may be any larger value; W >= 0 makes W s* <= W s, so the plan meets X + W s* <= q too)
@@ -830,10 +807,20 @@ class RobustKoopmanMPC(KoopmanMPC):
             # untightened layer's input: that layer trusts a model the tube does not back; apply the safe input
             self._force_safe = True
             self._last_S = None
-            self._prev = None   # the applied input is not the plan's: no one-step coverage sample
+            self._forget_plan()   # the applied input is not the plan's: no one-step coverage sample
             stats.planned_states = stats.backoffs = None
             return None, stats
         return U, stats
+
+    def _forget_plan(self) -> None:
+        """No plan of the Lipschitz tube acts at this step: no one-step coverage sample at the next transition."""
+        if self.lipschitz_tube_ is not None:
+            self.lipschitz_tube_.forget_plan()
+
+    @property
+    def L_(self) -> float:
+        """The current ``L_eps`` (the Lipschitz tube's; the offline diagnostic (9) with the calibrated tube)."""
+        return self.lipschitz_tube_.L_ if self.lipschitz_tube_ is not None else self.L_offline_
 
     def _solve_prefix(self, lp: "LayerProblem", psi) -> tuple[str, float, int, "LayerProblem", str]:
         """The ``tube-prefix`` layer: the untightened plan if it keeps the one-step tube, else the longest tube prefix.
@@ -1292,11 +1279,9 @@ class RobustKoopmanMPC(KoopmanMPC):
 
     def run_info(self) -> dict:
         info = super().run_info()
-        cal = getattr(self, "calibration_", None) if self.tube == "conformal" else None
-        if cal is not None:   # the calibrated tube's one-step coverage is counted by its online calibration
-            hits, steps = cal.coverage_hits, cal.coverage_steps
-        else:
-            hits, steps = getattr(self, "coverage_hits_", 0), getattr(self, "coverage_steps_", 0)
+        # the one-step coverage is counted by the tube in use (its online calibration, or the Lipschitz tube)
+        src = getattr(self, "calibration_", None) if self.tube == "conformal" else getattr(self, "lipschitz_tube_", None)
+        hits, steps = getattr(src, "coverage_hits", 0), getattr(src, "coverage_steps", 0)
         info.update({
             "L_eps": float(getattr(self, "L_", self.L_offline_)),
             "L_eps_offline": float(self.L_offline_),

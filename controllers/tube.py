@@ -64,7 +64,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["TubeMatrices", "tube_matrices", "tube_backoffs", "one_step_covered", "opposite_row_pairs"]
+from rkmpc_bench.koopman import LipschitzPool, validated_lipschitz
+
+__all__ = ["TubeMatrices", "tube_matrices", "tube_backoffs", "one_step_covered", "opposite_row_pairs",
+           "LipschitzTube", "LIPSCHITZ"]
+
+#: How ``L_eps`` of the Lipschitz tube is obtained (:class:`LipschitzTube`).
+LIPSCHITZ = ("lower", "scaled", "validated")
 
 #: Coefficients are capped here (finite data for the solver). A back-off of this size makes every
 #: tightened constraint with offsets below it infeasible, exactly as the uncapped value would.
@@ -209,3 +215,108 @@ def opposite_row_pairs(P, q, rtol: float = 1e-12) -> tuple[np.ndarray, np.ndarra
                 break
     i, k = np.array(ii, dtype=int), np.array(kk, dtype=int)
     return i, k, q[i] + q[k]
+
+
+class LipschitzTube:
+    """The Lipschitz response tube of ``rkmpc`` (``tube="lipschitz"``) as one part: ``L``, its growth online, ``W``, coverage.
+
+    The controller's formulation holds the distances ``s`` and the
+    constraints ``X + W s <= q`` (the proposition above); this part decides
+    the numbers, with one contract:
+
+    * :meth:`fit` -- offline: the estimate ``L_offline_`` of ``L_eps``
+      (``estimate``: ``"lower"``, the sample constant (9), a *lower* bound,
+      ERRATA 8; ``"scaled"``, ``factor`` times it; ``"validated"``,
+      leave-one-trajectory-out refits, :func:`~rkmpc_bench.koopman.validated_lipschitz`);
+    * :meth:`reset` -- an episode starts: ``L_ = L_offline_``, no plan recorded;
+    * :meth:`refresh` -- the model or ``L`` changed: the tube coefficients
+      :class:`TubeMatrices` for the current ``(A, E)`` and ``L_``;
+    * :meth:`record_plan` / :meth:`forget_plan` -- the first step of the plan
+      that acted (its point, data point and surrogate error), or none;
+    * :meth:`observe` -- after a transition: the one-step coverage of the
+      recorded plan (:func:`one_step_covered`, the ``j = 0`` term of the
+      tube) and, with online data, ``L_`` raised to ``factor`` times (9) over
+      the enlarged pool (never lowered; ``online=False`` keeps the offline
+      value). Returns whether ``L_`` changed.
+
+    Parameters
+    ----------
+    estimate : {"lower", "scaled", "validated"}
+    factor : float
+        Multiplies the estimate.
+    online : bool
+        Whether online data may raise ``L``.
+
+    Attributes
+    ----------
+    L_lower_, L_offline_, L_ : float
+        (9) on the training data, the offline estimate, the current value.
+    matrices_ : TubeMatrices
+        The coefficients of the last :meth:`refresh`.
+    last_plan_ : tuple or None
+        ``(z_0, eps_sur_0, z_0^tr, L)`` of the plan that acted last.
+    coverage_hits, coverage_steps : int
+        Steps whose realised one-step error lay within the recorded plan's bound.
+    """
+
+    def __init__(self, estimate: str = "lower", factor: float = 1.0, online: bool = True):
+        if estimate not in LIPSCHITZ:
+            raise ValueError(f"lipschitz: expected one of {list(LIPSCHITZ)}, got {estimate!r}")
+        self.estimate, self.factor, self.online = estimate, float(factor), bool(online)
+
+    def fit(self, model, dataset, ridge: float, d_x: int, d_u: int, history: str, relative=()) -> "LipschitzTube":
+        """Estimate ``L_eps`` from ``model``'s training data (the validated estimate refits on ``dataset``'s folds
+        with the model's lifting ``d_x, d_u, history, relative`` and ``ridge``)."""
+        self.L_lower_ = float(model.lipschitz_lower_bound())
+        if self.estimate == "validated":
+            base = validated_lipschitz(dataset, d_x, d_u, ridge, history, relative)
+        else:
+            base = self.L_lower_
+        self.L_offline_ = self.factor * base
+        if not np.isfinite(self.L_offline_):
+            raise ValueError("L_eps: the Lipschitz estimate is infinite (duplicate data points with different errors)")
+        return self
+
+    def reset(self, online_data) -> None:
+        """Start an episode over the pool of ``online_data`` (:class:`rkmpc_bench.online.OnlineData`, reset)."""
+        self.L_ = self.L_offline_
+        self._pool = LipschitzPool(online_data.Z_) if online_data.mode == "refit" else None
+        self.last_plan_ = None
+        self.coverage_hits = self.coverage_steps = 0
+
+    def refresh(self, A, E, rows, horizon: int) -> TubeMatrices:
+        """The coefficients of the tube for the model ``(A, E)``, the constraint rows ``rows = P C`` and ``L_``."""
+        self.matrices_ = tube_matrices(A, E, rows, self.L_, horizon)
+        return self.matrices_
+
+    def record_plan(self, z0, eps0, z0_tr) -> None:
+        """The first step of the plan that acts: its point ``[Psi_0; u_0]``, surrogate error and data point."""
+        self.last_plan_ = (z0, eps0, z0_tr, self.L_)
+
+    def forget_plan(self) -> None:
+        """No plan of this tube acts (no coverage sample at the next transition)."""
+        self.last_plan_ = None
+
+    def observe(self, z, err, online_data, refitted: bool) -> bool:
+        """Coverage of the recorded plan at the realised error ``err`` of ``z``; ``L_`` grown by the pool. Changed?"""
+        if self.last_plan_ is not None:
+            z_prev, eps0, ztr0, L = self.last_plan_
+            ok, _, _ = one_step_covered(err, eps0, z_prev, ztr0, L)
+            self.coverage_hits += int(ok)
+            self.coverage_steps += 1
+        if online_data.mode == "none":
+            return False
+        if refitted:                       # every pool error changed: (9) over the pool, z-distances kept
+            self._pool.add(z)
+            L_pool = self._pool.bound(online_data.E_)
+        else:                              # only the new point's pairs are new
+            new = online_data.Z_[:-1]
+            dz = np.linalg.norm(new - z, axis=1)
+            de = np.linalg.norm(online_data.E_[:-1] - err, axis=1)
+            ok = dz > 0
+            L_pool = float(np.max(de[ok] / dz[ok])) if np.any(ok) else 0.0
+        L_new = max(self.L_, self.factor * L_pool) if self.online else self.L_
+        if np.isfinite(L_new) and L_new != self.L_:
+            self.L_ = L_new
+            return True
+        return False

@@ -124,3 +124,47 @@ def test_bad_arguments_name_the_field():
         OnlineData("sometimes")
     with pytest.raises(ValueError, match="online_ridge"):
         OnlineData("refit", "shrinking")
+
+
+def test_lipschitz_tube_part_grows_L_with_the_pool_and_counts_coverage():
+    """controllers.tube.LipschitzTube: L from (9), raised (never lowered) by online pairs, coverage of the recorded plan."""
+    from rkmpc_bench.controllers.tube import LipschitzTube
+    from rkmpc_bench.lipschitz import lipschitz_lower_bound
+    rng = np.random.default_rng(8)
+    ds = _dataset(rng)
+    model = KoopmanModel(d_x=1, d_u=1, ridge=0.01).fit(ds)
+    Z0 = np.hstack([model.psi_train_, model.u_train_])
+    for online_L in (True, False):
+        online = OnlineData("errors").fit(model, 0.01)
+        tube = LipschitzTube("scaled", 2.0, online=online_L).fit(model, ds, 0.01, 1, 1, "repeat")
+        assert tube.L_offline_ == pytest.approx(2.0 * lipschitz_lower_bound(Z0, model.errors_train_))
+        tube.reset(online)
+        L0, lift = tube.L_, model.lifting_
+        traj = _online_trajectory(rng, 15)
+        psi = lift.initial(traj.states[0])
+        for k, u in enumerate(traj.actions):
+            x_next = traj.states[k + 1]
+            z = np.concatenate([psi, u])
+            err = online.error(psi, u, x_next)
+            online.add(z, x_next, err)
+            before = tube.L_
+            changed = tube.observe(z, err, online, refitted=False)
+            assert tube.L_ >= before and changed == (tube.L_ != before)
+            psi = lift.update(psi, u, x_next)
+        expected = 2.0 * lipschitz_lower_bound(online.Z_, online.E_)
+        if online_L:    # every new pair was seen when its second point arrived: L is (scaled) (9) over the pool
+            assert tube.L_ == pytest.approx(max(L0, expected), rel=1e-9)
+        else:
+            assert tube.L_ == L0
+    # coverage: a recorded plan whose realised error lies within L ||z - z_tr|| counts as a hit, and forget_plan drops it
+    tube.reset(online)
+    z, z_tr = np.zeros(Z0.shape[1]), np.ones(Z0.shape[1])
+    tube.record_plan(z, np.zeros(2), z_tr)
+    tube.observe(z, np.full(2, 1e-6), OnlineData("none").fit(model, 0.01), refitted=False)
+    tube.record_plan(z, np.zeros(2), z)                                   # zero distance: any error misses
+    tube.observe(z, np.full(2, 1e-3), OnlineData("none").fit(model, 0.01), refitted=False)
+    tube.forget_plan()
+    tube.observe(z, np.zeros(2), OnlineData("none").fit(model, 0.01), refitted=False)
+    assert (tube.coverage_hits, tube.coverage_steps) == (1, 2)
+    with pytest.raises(ValueError, match="lipschitz"):
+        LipschitzTube("upper")

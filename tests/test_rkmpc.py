@@ -207,7 +207,8 @@ def test_coverage_counts_the_one_step_bound():
             hits += one_step_covered(err, eps0, z, ztr, L)[0]
             checks += 1
         u = c.act(obs)
-        prev = (*c._prev, c.psi_, u) if c._prev is not None else None
+        last = c.lipschitz_tube_.last_plan_
+        prev = (*last, c.psi_, u) if last is not None else None
         obs, *_ = env.step(u)
     c.act(obs)
     info = c.run_info()
