@@ -313,25 +313,10 @@ def test_incremental_rkmpc_plans_meet_their_own_tube(tiny_config):
 
 
 def _toy_model():
-    from rkmpc_bench import Task, box_polytope
-    from rkmpc_bench.data import Dataset, Trajectory
     from rkmpc_bench.koopman import KoopmanModel
-    rng = np.random.default_rng(7)
-    P, q = box_polytope([-5, -5], [5, 5])
-    H, g = box_polytope([-1], [1])
-    task = Task(P, q, H, g, target=[0.0, 0.0], dt=0.1, state_names=("a", "b"), input_names=("u",))
-    trajs = []
-    for _ in range(5):
-        x = rng.uniform(-1, 1, 2)
-        xs, us = [x], []
-        for _ in range(8):
-            u = rng.uniform(-1, 1, 1)
-            x = np.array([x[0] + 0.1 * x[1], x[1] - 0.1 * np.sin(x[0]) + 0.1 * u[0]])
-            xs.append(x)
-            us.append(u)
-        trajs.append(Trajectory(np.array(xs), np.array(us)))
-    ds = Dataset(tuple(trajs), task)
-    return KoopmanModel(d_x=1, d_u=1, ridge=0.01).fit(ds), task
+    from _helpers_toy import toy_dataset
+    ds = toy_dataset(np.random.default_rng(7), n_traj=5, steps=8)
+    return KoopmanModel(d_x=1, d_u=1, ridge=0.01).fit(ds), ds.task
 
 
 def test_calibrated_tube_values_follow_the_shape_and_threshold():

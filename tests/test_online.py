@@ -4,38 +4,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rkmpc_bench import Task, box_polytope
-from rkmpc_bench.data import Dataset, Trajectory
 from rkmpc_bench.koopman import KoopmanModel, amplifies
 from rkmpc_bench.online import OnlineData
 
-
-def _dataset(rng, n_traj=5, steps=6):
-    P, q = box_polytope([-5, -5], [5, 5])
-    H, g = box_polytope([-1], [1])
-    task = Task(P, q, H, g, target=[0.0, 0.0], dt=0.1, state_names=("a", "b"), input_names=("u",))
-    trajs = []
-    for _ in range(n_traj):
-        x = rng.uniform(-1, 1, 2)
-        xs, us = [x], []
-        for _ in range(steps):
-            u = rng.uniform(-1, 1, 1)
-            x = np.array([x[0] + 0.1 * x[1], x[1] - 0.1 * np.sin(x[0]) + 0.1 * u[0]])
-            xs.append(x)
-            us.append(u)
-        trajs.append(Trajectory(np.array(xs), np.array(us)))
-    return Dataset(tuple(trajs), task)
+from _helpers_toy import toy_dataset, toy_trajectory
 
 
-def _online_trajectory(rng, steps):
-    x = rng.uniform(-1, 1, 2)
-    xs, us = [x], []
-    for _ in range(steps):
-        u = rng.uniform(-1, 1, 1)
-        x = np.array([x[0] + 0.1 * x[1], x[1] - 0.1 * np.sin(x[0]) + 0.1 * u[0]])
-        xs.append(x)
-        us.append(u)
-    return Trajectory(np.array(xs), np.array(us))
+_dataset = toy_dataset
+_online_trajectory = toy_trajectory
 
 
 def _feed(online, model, traj):
