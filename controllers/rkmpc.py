@@ -122,8 +122,19 @@ What differs from RK-MPC as printed (``rkmpc-paper``), and why:
    quadrotor). A trusted model behaves as ``"fallback"`` (the layers above).
    ``untrusted="safe-default"`` adds a per-step test instead: when an
    untightened layer answers and the one-step tube cannot keep its next state
-   in the safe set, the safe input is applied. The data-collection policy as
-   the safe default is not implemented.
+   in the safe set, the safe input is applied.
+
+   The safe input is declared by ``safe_default``: ``"auto"`` (default) the
+   data-collection policy's controller when the data were collected around
+   one (``data.policy: {controller: ...}``, e.g. ``pid-hover``; without its
+   exploration noise; ``fallback="safe-policy"``), else the input set's
+   Chebyshev centre (``"safe-default"``); ``"centre"`` always the centre. The
+   policy is reset with every episode and called only at the steps it acts
+   (a stateful policy's integrator sees only those steps). Neither is
+   certified: the policy is whatever collected the data (a classical
+   controller here, knowing nominal vehicle parameters), and the centre is
+   an input, not a guarantee (on Duffing ``u = 0`` does not keep the state
+   safe).
 
 The training points of the surrogate are chosen per step as the pool points
 nearest (in ``[Psi; u]``) to the previous plan shifted by one step (to the
@@ -139,10 +150,11 @@ the runner's tube check on the true system say how often they held.
 """
 from __future__ import annotations
 
+import copy
+from dataclasses import dataclass, field
+
 import cvxpy as cp
 import numpy as np
-
-from dataclasses import dataclass, field
 
 from rkmpc_bench.koopman import free_response, prediction_matrix, steady_state
 from rkmpc_bench.online import ONLINE_MODES, RIDGE_RULES, OnlineData
@@ -169,6 +181,9 @@ FORMULATIONS = ("numeric", "cvxpy", "sparse", "condensed")
 
 #: When the model is not trusted (module docstring, item 8).
 UNTRUSTED = ("auto", "fallback", "safe-default")
+
+#: The declared safe input of item 8: the data-collection policy when there is one, else the input set's centre.
+SAFE_DEFAULTS = ("auto", "centre")
 
 #: Where the back-offs come from: the Lipschitz response tube (:mod:`.tube`) or calibrated residuals (:mod:`.conformal`).
 TUBES = ("lipschitz", "conformal")
@@ -258,6 +273,9 @@ class RobustKoopmanMPC(KoopmanMPC):
         training data (default 0.1).
     untrusted : {"auto", "fallback", "safe-default"}
         What happens when the model is not to be trusted (item 8).
+    safe_default : {"auto", "centre"}
+        The safe input of item 8: the data-collection policy's controller when the
+        dataset has one, else the input set's centre (``"auto"``), or always the centre.
     """
 
     name = "rkmpc"
@@ -272,7 +290,7 @@ class RobustKoopmanMPC(KoopmanMPC):
                  formulation: str | None = None, qp_solver: str | None = "DAQP",
                  qp_solver_options: dict | None = None, tube: str = "conformal", alpha: float = 0.05,
                  aci_gamma: float = 0.005, untrusted: str = "auto", conformal_shape: str = "incremental",
-                 conformal_floor: float = 0.1):
+                 conformal_floor: float = 0.1, safe_default: str = "auto"):
         super().__init__(d_x=d_x, d_u=d_u, ridge=ridge, history=history, horizon=horizon, Q=Q, R=R,
                          solver=solver, solver_options=solver_options, relative=relative, formulation=formulation)
         # the Lipschitz tube's own parameters do nothing with the calibrated tube: refuse them there, not ignore them
@@ -340,6 +358,9 @@ class RobustKoopmanMPC(KoopmanMPC):
         if untrusted not in UNTRUSTED:
             raise ValueError(f"untrusted: expected one of {list(UNTRUSTED)}, got {untrusted!r}")
         self.untrusted = untrusted
+        if safe_default not in SAFE_DEFAULTS:
+            raise ValueError(f"safe_default: expected one of {list(SAFE_DEFAULTS)}, got {safe_default!r}")
+        self.safe_default = safe_default
         self.online_ridge = online_ridge
         self.tube_penalty = float(slack_penalty if tube_penalty is None else tube_penalty)
         self.online_lipschitz = bool(online_lipschitz)
@@ -363,6 +384,10 @@ class RobustKoopmanMPC(KoopmanMPC):
         self.terminal_set_ = None
         if self.terminal == "ellipsoid":
             self._fit_terminal(dataset)
+        # item 8: the declared safe default; the data-collection policy's controller (a copy: it is reset and
+        # stepped here) when the data were collected around one and safe_default is "auto"
+        policy = getattr(dataset, "policy", None)
+        self.safe_policy_ = copy.deepcopy(policy) if self.safe_default == "auto" and policy is not None else None
         # item 8: a model that predicts its own held-out data worse than persistence is trusted nowhere
         segments = heldout_records(m, self.ridge_, self.horizon)   # the folds refitted once for all three uses
         self.prediction_skill_ = prediction_skill(m, self.ridge_, self.horizon, segments=segments)
@@ -922,11 +947,24 @@ class RobustKoopmanMPC(KoopmanMPC):
             g1 = np.linalg.norm(task.P @ self.model_.C_ @ self.model_.E_, axis=1) * self.L_ * np.linalg.norm(z0 - z0_tr)
         return bool(np.all(x1 + g1 <= task.q + 1e-9))
 
+    def reset(self, obs, task) -> None:
+        super().reset(obs, task)
+        if self.safe_policy_ is not None:
+            self.safe_policy_.reset(np.asarray(obs, dtype=float), task)
+
     def _fallback(self, psi, stats):
-        """The base fallbacks, except after item 8's refusal: the task's safe input (``safe-default``)."""
+        """The base fallbacks, except after item 8's refusal: the declared safe input.
+
+        The data-collection policy's action (``safe-policy``) when there is
+        one (``safe_default="auto"``), else the input set's centre
+        (``safe-default``).
+        """
         if getattr(self, "_force_safe", False):
             self._force_safe = False
             self.plan_ = None
+            if self.safe_policy_ is not None:
+                x = psi[: self.model_.C_.shape[0]]   # the measured state: the current block of the lifted state
+                return np.asarray(self.safe_policy_.act(x), dtype=float), "safe-policy"
             return self.u_default_, "safe-default"
         return super()._fallback(psi, stats)
 

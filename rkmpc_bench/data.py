@@ -12,7 +12,7 @@ evaluation initial state and applies i.i.d. random inputs inside the input set
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable, Sequence
 
 import numpy as np
@@ -56,10 +56,19 @@ class Trajectory:
 
 @dataclass(frozen=True)
 class Dataset:
-    """Trajectories plus the task under which they were recorded."""
+    """Trajectories plus the task under which they were recorded.
+
+    ``policy`` is the controller the data were collected around when the
+    data-collection policy was one (``data.policy: {controller: ...}``, a
+    :class:`ControllerExploration`; its controller without the exploration
+    noise), else ``None``. A controller may use it as its declared safe
+    default (``rkmpc``'s ``safe_default``); it is metadata, not data, and is
+    not compared.
+    """
 
     trajectories: tuple[Trajectory, ...]
     task: Task
+    policy: object = field(default=None, compare=False, repr=False)
 
     def __post_init__(self):
         trajs = tuple(self.trajectories)
@@ -81,7 +90,7 @@ class Dataset:
 
     def extended(self, trajectories: Sequence[Trajectory]) -> "Dataset":
         """A dataset with more trajectories appended."""
-        return Dataset(self.trajectories + tuple(trajectories), self.task)
+        return Dataset(self.trajectories + tuple(trajectories), self.task, self.policy)
 
 
 Policy = Callable[[np.ndarray, np.random.Generator], np.ndarray]
@@ -180,4 +189,5 @@ def collect(
             if terminated or truncated:
                 break
         trajectories.append(Trajectory(np.array(states), np.array(actions)))
-    return Dataset(tuple(trajectories), task)
+    baseline = policy.controller if isinstance(policy, ControllerExploration) else None
+    return Dataset(tuple(trajectories), task, baseline)

@@ -352,3 +352,48 @@ def test_calibrated_tube_values_follow_the_shape_and_threshold():
         assert W_inf is None or not W_inf.any()
     with pytest.raises(ValueError, match="conformal_shape"):
         CalibratedTube(shape="gaussian")
+
+
+def test_safe_default_is_the_data_collection_policy_when_there_is_one():
+    """Item 8's declared safe input: the controller the data were collected around ('safe-policy'), else the centre."""
+    from rkmpc_bench import load_config, make_env
+    from rkmpc_bench.controllers.base import Controller, StepStats
+    from rkmpc_bench.data import ControllerExploration, collect
+
+    class Brake(Controller):
+        """u = clip(-0.5 y_p): the policy the data were collected around."""
+
+        def fit(self, dataset):
+            return self
+
+        def reset(self, obs, task):
+            self.resets = getattr(self, "resets", 0) + 1
+
+        def act(self, obs):
+            self.last_stats = StepStats()
+            return np.clip(np.array([-0.5 * obs[1]]), -1.0, 1.0)
+
+    exp = load_config("duffing_paper")
+    sc = exp.scenarios[1]
+    env = make_env(exp, sc)
+    brake = Brake()
+    explore = ControllerExploration(brake, 0.5, env.action_space.low, env.action_space.high)
+    ds = collect(env, 5, 6, 0, policy=explore, reset_options=sc.reset_options())
+    assert ds.policy is brake and ds.extended([]).policy is brake
+    assert collect(env, 1, 3, 0, reset_options=sc.reset_options()).policy is None   # random inputs: no policy
+    for safe_default, kind in (("auto", "safe-policy"), ("centre", "safe-default")):
+        ctrl = make_controller("rkmpc", {"safe_default": safe_default}, exp.controllers[0].defaults).fit(ds)
+        ctrl.model_trusted_ = False            # as if the skill test had failed: no layer of the model acts
+        obs, _ = env.reset(options=sc.reset_options())
+        ctrl.reset(obs, env.unwrapped.task)
+        for _ in range(5):
+            u = ctrl.act(obs)
+            assert ctrl.last_stats.fallback == kind and not ctrl.last_stats.extra["certified"]
+            expected = np.clip([-0.5 * obs[1]], -1.0, 1.0) if kind == "safe-policy" else np.zeros(1)
+            np.testing.assert_allclose(u, expected)
+            obs, *_ = env.step(u.astype(np.float32))
+        if kind == "safe-policy":          # a copy of the policy acts (reset per episode), not the collector's object
+            assert ctrl.safe_policy_ is not brake and ctrl.safe_policy_.resets == brake.resets + 1
+    env.close()
+    with pytest.raises(ValueError, match="safe_default"):
+        make_controller("rkmpc", {"safe_default": "hover"})
