@@ -13,18 +13,21 @@ What differs from RK-MPC as printed (``rkmpc-paper``), and why:
    and held-out 1-step / T-step prediction errors are reported per run.
 3. **Error bounds, honestly labelled.** ``lipschitz``: ``"lower"`` (eq. (9), a
    lower bound, ERRATA 8), ``"scaled"`` (``lipschitz_factor`` times (9)),
-   ``"validated"`` (leave-one-trajectory-out refits, out of sample). Per run
+   ``"validated"`` (leave-one-trajectory-out refits, out of sample; the
+   part :class:`~rkmpc_bench.controllers.tube.LipschitzTube` holds ``L``,
+   its online growth and the tube coefficients). Per run
    the **coverage** is logged: the share of closed-loop steps whose realised
    one-step model error lay within the bound used, ``||eps_x(z_t) - eps_0^sur||
    <= L ||z_t - z_0^tr||`` (the ``j = 0`` term of the tube).
 4. **Online error data.** ``online="errors"``: every closed-loop transition's
    measured model error joins the pool from which the surrogate uncertainty
-   ``eps^sur`` and the ball bound (8) are drawn, and ``L`` becomes the
-   (scaled) lower bound (9) over the enlarged pool, never below the offline
-   value. ``online="refit"`` also refits ``(A_data, B_data)`` on all data by
+   ``eps^sur`` and the ball bound (8) are drawn, and (Lipschitz tube) ``L``
+   becomes the (scaled) lower bound (9) over the enlarged pool, never below
+   the offline value; the calibrated tube has no ``L``. ``online="refit"`` also refits ``(A_data, B_data)`` on all data by
    recursive least squares (exact: accumulated normal equations with the same
    ridge, no forgetting) and recomputes every pool error and the tube
    coefficients. The pool is reset to the offline data at every ``reset``.
+   This update is its own part, :class:`rkmpc_bench.online.OnlineData`.
 5. **Offset-free tracking.** Each step the steady state ``(Psi_st, u_st)`` of
    the target is recomputed from the current model with the last realised
    one-step residual as a constant-disturbance estimate
@@ -99,7 +102,9 @@ What differs from RK-MPC as printed (``rkmpc-paper``), and why:
    replaces the Lipschitz tube by back-offs calibrated on held-out multi-step
    residuals along the constraint rows, updated online by adaptive conformal
    inference (:mod:`rkmpc_bench.controllers.conformal`, which states the
-   guarantees and what they rest on). With ``conformal_shape="incremental"``
+   guarantees and what they rest on; the part
+   :class:`~rkmpc_bench.controllers.conformal.CalibratedTube` decides the
+   back-off values, the formulation here turns them into constraints). With ``conformal_shape="incremental"``
    (default) ``Gamma_{i,k} = c_hat sum_{j<k} G_{i,k-1-j} (delta0 + s_j)``
    grows with the plan's scaled distance ``s_j`` to the point where the
    disturbance estimate was measured; ``"response"`` gives every plan
