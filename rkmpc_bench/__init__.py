@@ -25,7 +25,7 @@ _LAZY = {
     "StepStats": "rkmpc_bench.controllers.base",
     "load_config": "rkmpc_bench.config",
     "run_experiment": "rkmpc_bench.runner",
-    "make_env": "rkmpc_bench.runner",
+    "make_env": "rkmpc_bench.config",
 }
 
 _register_envs()

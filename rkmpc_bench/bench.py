@@ -394,11 +394,11 @@ def run_bench(config="duffing_paper", seeds=3, steps: int | None = None, control
 
 def _env_for(exp, sc, envs):
     """One env per distinct scenario env_kwargs, made as the runner makes it."""
-    from rkmpc_bench import runner
+    from rkmpc_bench.config import make_env
 
     key = repr(sorted(getattr(sc, "env_kwargs", {}).items()))
     if key not in envs:
-        envs[key] = runner.make_env(exp, sc)
+        envs[key] = make_env(exp, sc)
     return envs[key]
 
 

@@ -109,6 +109,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from .config import make_env
 from .io import jsonable, write_csv_atomic, write_text_atomic
 from .metrics import tracking_cost
 
@@ -768,7 +769,7 @@ def certify_experiment(exp, cache_dir=None, progress: bool = False, *, cache: bo
     """Certify every scenario of an experiment: one row per scenario.
 
     For each scenario the env is made as the runner makes it
-    (:func:`rkmpc_bench.runner.make_env`), reset with ``seed=0`` and the
+    (:func:`rkmpc_bench.config.make_env`), reset with ``seed=0`` and the
     scenario's options, and its true model (:func:`rkmpc_bench.true_model.true_model_of`),
     task, true initial state (``info["state"]``) and ``exp.cost.matrices(task)``
     go to :func:`certify_scenario` with ``steps = exp.episode_steps``.
@@ -812,7 +813,6 @@ def certify_experiment(exp, cache_dir=None, progress: bool = False, *, cache: bo
     ValueError
         For an unknown scenario name in ``scenarios``, a bad ``shooting`` or a bad option.
     """
-    from .runner import make_env
     from .true_model import true_model_of
 
     allowed = {"seed", "n_random", "n_bangbang", "starts", "stage2_tol", "ipopt_options"}

@@ -42,6 +42,7 @@ import numpy as np
 import yaml
 
 __all__ = [
+    "make_env",
     "ConfigError",
     "ConfigWarning",
     "MAX_SEEDS",
@@ -539,6 +540,20 @@ def load_config(source) -> Experiment:
         return parse_experiment(source)
     path = config_path(source)
     return parse_experiment(read_config_file(path), default_name=path.stem)
+
+
+def make_env(exp: Experiment, sc: Scenario | None = None):
+    """The env of experiment ``exp`` for scenario ``sc`` (its ``env_kwargs`` over the experiment's), as the runner makes it.
+
+    ``max_episode_steps`` covers the longer of an episode and a data trajectory
+    (plus one), and gymnasium's env checker is off (the suite's envs pass it in
+    the tests; a user's env is checked once by :func:`validate_experiment`).
+    """
+    import gymnasium as gym
+
+    kwargs = {**exp.env.kwargs, **(sc.env_kwargs if sc is not None else {})}
+    return gym.make(exp.env.id, max_episode_steps=max(exp.episode_steps, exp.data.steps) + 1,
+                    disable_env_checker=True, **kwargs)
 
 
 def validate_experiment(exp: Experiment) -> None:

@@ -50,12 +50,11 @@ import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import gymnasium as gym
 import numpy as np
 import pandas as pd
 
 from .controllers.base import timed_act, timed_observe
-from .config import ConfigWarning, Experiment, Scenario, validate_experiment
+from .config import ConfigWarning, Experiment, Scenario, make_env, validate_experiment
 from .data import collect
 from .io import source_revision, write_csv_atomic, write_metadata
 from .outdir import Interrupted, StagedFolder, interrupt_signal
@@ -247,13 +246,6 @@ def make_controller_for(spec, env, env_id: str = ""):
                                f"{env_id or 'the env'} declares none (TaskWrapper(..., true_model=...))")
         controller.set_true_model(model)
     return controller
-
-
-def make_env(exp: Experiment, sc: Scenario | None = None):
-    """The env of experiment ``exp`` for scenario ``sc`` (its ``env_kwargs`` over the experiment's), as the runner makes it."""
-    kwargs = {**exp.env.kwargs, **(sc.env_kwargs if sc is not None else {})}
-    return gym.make(exp.env.id, max_episode_steps=max(exp.episode_steps, exp.data.steps) + 1,
-                    disable_env_checker=True, **kwargs)
 
 
 def run_experiment(exp: Experiment, output_dir: str | Path | None = None, progress: bool = True,

@@ -45,6 +45,7 @@ from typing import Iterable, Mapping
 import numpy as np
 
 from .io import jsonable, write_text_atomic
+from .sweep_spec import expand_sweep
 
 __all__ = ["TASK_FILE", "TASK_FORMAT", "task_entry", "scenario_tasks", "experiment_record", "sweep_record",
            "write_task_file", "read_task_file", "tasks_by_scenario", "record_from_config", "rebuild_task_file",
@@ -265,8 +266,6 @@ def tasks_by_scenario(record: Mapping) -> tuple[str, dict, list[str]]:
 
 def _sweep_points(config: Mapping) -> list[tuple[str, dict]]:
     """A sweep folder's points and their resolved configs, expanded again from its ``config.yaml``."""
-    from .sweep import expand_sweep
-
     raw = {**dict(config.get("base_config") or {}), "sweep": dict(config.get("sweep") or {})}
     sweep = expand_sweep(raw, default_name=str(config.get("name") or "sweep"))
     recorded = [p.get("point_id") for p in config.get("points") or []]
