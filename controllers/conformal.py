@@ -541,11 +541,6 @@ class OnlineCalibration:
         self._pending: _Segment | None = None   # this step's segment: scored from the next state on
         self.coverage_hits = self.coverage_steps = self.capped_steps = 0
 
-    @property
-    def threshold(self) -> float:
-        """``c_hat_t``, ACI's current threshold."""
-        return self.aci.threshold
-
     def open(self, psi=None, *, A=None, B=None, Ed=None, sigma=None, c=float("nan"), z_prev=None, gains=None) -> None:
         """Open the segment of this step's plan (``psi=None``: none this step); see the class docstring.
 

@@ -636,7 +636,6 @@ class RobustKoopmanMPC(KoopmanMPC):
     def _refresh_lipschitz_tube(self, A, rows) -> None:
         """The Lipschitz tube's coefficients ``W`` (and the terminal gains) for the current model and ``L``."""
         tm = self.lipschitz_tube_.refresh(A, self.model_.E_, rows, self.horizon)
-        self.tube_ = tm
         self._W_value = tm.W_stacked()  # computed once per model/L change
         if self._pairs[0].size:   # (T, pairs): W[i, t, 0] + W[i', t, 0] for the certificate in _tube_infeasible
             self._pair_W0 = tm.W[self._pairs[0], :, 0].T + tm.W[self._pairs[1], :, 0].T
@@ -846,6 +845,9 @@ class RobustKoopmanMPC(KoopmanMPC):
         """No plan of the Lipschitz tube acts at this step: no one-step coverage sample at the next transition."""
         if self.lipschitz_tube_ is not None:
             self.lipschitz_tube_.forget_plan()
+
+    tube_ = property(lambda self: self.lipschitz_tube_.matrices_,
+                     doc="The Lipschitz tube's coefficients of the current model and ``L`` (its part's last refresh).")
 
     @property
     def L_(self) -> float:
