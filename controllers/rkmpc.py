@@ -167,7 +167,8 @@ from rkmpc_bench.online import ONLINE_MODES, RIDGE_RULES, OnlineData
 from .base import StepStats
 from .distance import DISTANCES
 from .mpc import KoopmanMPC, assign, matrix_sqrt
-from .solvers import SOLVERS, ConeData, QPData, SolverSettings
+from .layers import LayerNumbers, TubeLayers
+from .solvers import SOLVERS, QPData, SolverSettings
 from .conformal import CONFORMAL_SHAPES, CalibratedTube, heldout_records, prediction_skill, scaled_distance
 from .tube import LIPSCHITZ, LipschitzTube, opposite_row_pairs
 
@@ -417,11 +418,13 @@ class RobustKoopmanMPC(KoopmanMPC):
 
     def _build(self, task) -> None:
         """Build one problem per layer (item 7), once, sharing every ``Parameter``."""
-        self._layer_consts = {}   # constant blocks of the numeric data (_const), for this task and fit
         self.distance_ = DISTANCES[self._distance_norm()]()   # the Lipschitz tube's distance bounds (.distance)
         m = self.model_
         N, n_in = m.B_.shape
         n, T = m.C_.shape[0], self.horizon
+        # the numeric problem of each layer (layers.TubeLayers): its constant blocks are made once per task and fit
+        self.tube_layers_ = TubeLayers(task, m.C_, n_in, T, self.tube, self.distance_,
+                                       tube_penalty=self.tube_penalty, slack_penalty=self.slack_penalty)
         refit = self.online == "refit"
         condensed = self._condensed
         self.A_par_ = cp.Parameter((N, N), name="A") if refit and not condensed else None
@@ -1128,189 +1131,42 @@ class RobustKoopmanMPC(KoopmanMPC):
         slack = float(sum(np.sum(x[i:j]) for name, (i, j) in layout.items() if name in ("sig", "nu", "sig_T")))
         return U, float(res.objective), slack
 
-    def _const(self, name: str, make):
-        """A constant block of the numeric problem data (task and horizon only), made once per build.
-
-        Read-only: callers copy it into their own arrays (``G[:, :k] = ...``)
-        or use it as an operand, never write into it.
-        """
-        cache = self._layer_consts
-        if name not in cache:
-            cache[name] = make()
-        return cache[name]
-
     def layer_data(self, layer: str):
         """The problem of ``layer`` (that of :meth:`_layer_problem`, condensed) as numeric data, from numpy.
 
-        Decision vector ``x = [vec(U); s; aux; slacks]`` (``layout`` names the
-        slices). With ``vec(S) = free + pred vec(U)``:
-
-        * the ``tube-prefix`` layer is the robust one with the back-offs the
-          prefix search set (zero after its first ``K`` steps, :meth:`_solve_prefix`)
-          and no terminal constraint;
-        * cost: ``u' Hc u + f' u + c0`` (:meth:`_set_hessian`) plus the exact L1
-          penalties ``slack_penalty sum(nu)`` (``soft``) and ``tube_penalty
-          sum(sig) (+ sig_T)`` (``soft-tube``);
-        * ``H u_t <= g`` (6d); the state rows ``X = (I_T kron P C)(free[N:] +
-          pred[N:] u)`` against ``q``, tightened by ``Gamma`` in the tube
-          layers (12): ``Gamma = W s`` (Lipschitz), ``c_hat sigma`` (+ ``W s``
-          with the incremental shape), the first step hard and the rest with
-          slack ``sig >= 0`` (``soft-tube``), or with slack ``nu >= 0`` (``soft``);
-        * distances (Lipschitz tube, the distance part's ``numeric_rows``): ``s_j >=
-          ||[S_j - psi_tr_j; u_j - u_tr_j]||_2``, one second-order cone each;
-          incremental shape: ``s_j >= ||([S_j; u_j] - z_prev) / scale||_inf``
-          as ``2 (N + m)`` rows each; ``s >= 0``;
-        * terminal ellipsoid (Lipschitz tube): ``||P^(1/2)(S_T - psi_st)||_2 +
-          Wterm' s <= 1 (+ sig_T)``.
+        This step's numbers (:class:`~controllers.layers.LayerNumbers`: the
+        prediction matrices, the condensed cost of :meth:`_set_hessian` /
+        :meth:`_set_gradient`, the back-offs, the distances' anchors) handed
+        to the layers part (:class:`~controllers.layers.TubeLayers`, which
+        documents the decision vector and the rows). With ``vec(S) = free +
+        pred vec(U)``, the ``tube-prefix`` layer is the robust one with the
+        back-offs the prefix search set (zero after its first ``K`` steps,
+        :meth:`_solve_prefix`) and no terminal constraint.
 
         Returns ``(data, layout)``: :class:`~controllers.solvers.QPData`
         when there is no cone, :class:`~controllers.solvers.ConeData` otherwise.
         """
-        m, task = self.model_, self.task_
-        N, n_in = m.B_.shape
-        T = self.horizon
-        nu_ = n_in * T
-        P, q, Hin, g = task.P, task.q, task.H, task.g
-        n_s = P.shape[0]
-        pred, free = self.pred_.value, self.free_.value
-        tubed = ("", "tube-prefix", "soft-tube")
-        conformal = self.tube == "conformal" and layer in tubed and n_s > 0
-        tube = self.tube == "lipschitz" and layer in tubed and (n_s > 0 or bool(self.terminal_feasible_))
-        incremental = conformal and self.z_prev_ is not None
-        terminal = tube and bool(self.terminal_feasible_) and layer != "tube-prefix"
-        prefix = layer == "tube-prefix"     # the tube's parameters zeroed after the first K steps (_solve_prefix)
-        layout, n = {"u": (0, nu_)}, nu_
-        nonneg = []
+        return self.tube_layers_.data(layer, self._layer_numbers())
 
-        def add(name, size, sign=True):
-            nonlocal n
-            layout[name] = (n, n + size)
-            if sign:
-                nonneg.append(name)
-            n += size
-
-        if tube or incremental:
-            add("s", T)
-        k = N + n_in
-        # [S_j; u_j] = Mz_j u + [free_j; 0], j = 0..T-1
-        Mz = np.concatenate([pred[:T * N].reshape(T, N, nu_), self._const("eye_u", lambda: np.eye(nu_).reshape(T, n_in, nu_))],
-                            axis=1)
-        cz = np.concatenate([free[:T * N].reshape(T, N), np.zeros((T, n_in))], axis=1)
-        if tube:
-            for name, size, sign in self.distance_.numeric_vars(k, T):
-                add(name, size, sign)
-        if n_s and layer == "soft-tube" and T > 1:
-            add("sig", n_s * (T - 1))
-        if n_s and layer == "soft":
-            add("nu", n_s * T)
-        if terminal and layer != "":
-            add("sig_T", 1)
-        if terminal:
-            for name, size, sign in self.distance_.numeric_terminal_vars(N):
-                add(name, size, sign)
-        G_rows, h_rows, socs = [], [], []
-
-        def rows(n_rows):
-            G = np.zeros((n_rows, n))
-            G_rows.append(G)
-            return G
-
-        # (6d): H u_t <= g
-        G = rows(Hin.shape[0] * T)
-        G[:, :nu_] = self._const("H_blk", lambda: np.kron(np.eye(T), Hin))
-        h_rows.append(self._const("g_T", lambda: np.tile(g, T)))
-        if n_s:
-            PC = P @ m.C_
-            Xu = np.matmul(PC, pred[N:].reshape(T, N, nu_)).reshape(n_s * T, nu_)   # vec_F(X) = Xu u + Xc
-            Xc = (PC @ free[N:].reshape(T, N).T).ravel(order="F")
-            qT = self._const("q_T", lambda: np.tile(q, T))
-            gam_c = np.zeros(n_s * T)
-            W = None
-            if conformal:
-                gam_c = (self.backoff_pre_.value if prefix else self._gamma_value).ravel(order="F")
-                if incremental:
-                    W = self.W_pre_.value if prefix else self._W_value
-            elif tube:
-                W = self.W_pre_.value if prefix else self._W_value
-            tight = layer in tubed and (conformal or tube)
-            if layer == "soft-tube" and tight:
-                G = rows(n_s * T)                         # untightened, hard
-                G[:, :nu_] = Xu
-                h_rows.append(qT - Xc)
-            G = rows(n_s * T)
-            G[:, :nu_] = Xu
-            h = qT - Xc
-            if tight:
-                h = h - gam_c
-                if W is not None:
-                    i, j = layout["s"]
-                    G[:, i:j] = W
-                if layer == "soft-tube" and T > 1:
-                    i, j = layout["sig"]
-                    G[n_s:, i:j] = -np.eye(n_s * (T - 1))
-            if layer == "soft":
-                i, j = layout["nu"]
-                G[:, i:j] = -np.eye(n_s * T)
-            h_rows.append(h)
-        if incremental:
-            # |([S_j; u_j] - z_prev) / scale| <= s_j, entrywise
-            inv = 1.0 / self.calibrated_tube_.scale_
-            D = (Mz * inv[None, :, None]).reshape(k * T, nu_)
-            d = ((cz - self.z_prev_.value[None, :]) * inv[None, :]).ravel()
-            K = self._const("ones_blk", lambda: np.kron(np.eye(T), np.ones((k, 1))))
-            i, j = layout["s"]
-            for sgn in (1.0, -1.0):
-                G = rows(k * T)
-                G[:, :nu_] = sgn * D
-                G[:, i:j] = -K
-                h_rows.append(-sgn * d)
-        if tube:
-            ztr = np.vstack([self.psi_tr_.value, self.u_tr_.value]).T               # (T, k)
-            lin, cones = self.distance_.numeric_rows(Mz, cz - ztr, layout, n, const=self._const)
-            for G, h in lin:
-                G_rows.append(G)
-                h_rows.append(h)
-            socs += cones
-        if terminal:
-            Ph = self.terminal_set_.sqrt_P()
-            vu = Ph @ pred[T * N:(T + 1) * N]                                        # P^(1/2) S_T = vu u + vc
-            vc = Ph @ (free[T * N:(T + 1) * N] - self.psi_st_.value)
-            lin, cones, bound = self.distance_.numeric_terminal(vu, vc, layout, n, self._Wterm_value)
-            for G, h in lin:
-                G_rows.append(G)
-                h_rows.append(h)
-            socs += cones
-            # bound(x) + Wterm' s <= 1 (+ sig_T):  bound is a row (g_b, h_b) with bound = g_b x + h_b, or the SOC's
-            if bound is not None:
-                G = rows(1)
-                G[0] = bound[0]
-                i, j = layout["s"]
-                G[0, i:j] += self._Wterm_value
-                if layer != "":
-                    G[0, layout["sig_T"][0]] = -1.0
-                h_rows.append(np.array([1.0 - bound[1]]))
-        H = np.zeros((n, n))
-        H[:nu_, :nu_] = 2.0 * self._Hc
-        f = np.zeros(n)
-        f[:nu_] = self.grad_.value
-        for name, pen in (("sig", self.tube_penalty), ("nu", self.slack_penalty), ("sig_T", self.tube_penalty)):
-            if name in layout:
-                i, j = layout[name]
-                f[i:j] = pen
-        c0 = float(self.cost0_.value)
-        G = np.vstack(G_rows)
-        h = np.concatenate(h_rows)
-        lb = np.full(n, -np.inf)
-        for name in nonneg:
-            i, j = layout[name]
-            lb[i:j] = 0.0
-        if not socs:
-            return QPData(H, f, G, np.full(h.shape, -np.inf), h, lb=lb, c0=c0), layout
-        bnd = np.isfinite(lb)
-        A = [G, -np.eye(n)[bnd]] + [Gs for Gs, _ in socs]
-        b = [h, -lb[bnd]] + [hs for _, hs in socs]
-        cones = [("nonneg", G.shape[0] + int(bnd.sum()))] + [("soc", hs.shape[0]) for _, hs in socs]
-        return ConeData(H, f, np.vstack(A), np.concatenate(b), cones, c0), layout
+    def _layer_numbers(self) -> LayerNumbers:
+        """This step's numbers of the layer problems, from the controller's parameters."""
+        conformal = self.tube == "conformal"
+        prefix = self.W_pre_ is not None
+        terminal = None
+        if self.tube == "lipschitz" and self.terminal_feasible_:
+            terminal = (self.terminal_set_.sqrt_P(), self.psi_st_.value, self._Wterm_value)
+        W = getattr(self, "_W_value", None)
+        return LayerNumbers(
+            pred=self.pred_.value, free=self.free_.value, hessian=self._Hc, gradient=self.grad_.value,
+            cost0=self.cost0_.value,
+            gamma=self._gamma_value if conformal else None,
+            W=W if (not conformal or self.z_prev_ is not None) else None,
+            gamma_pre=self.backoff_pre_.value if prefix and self.backoff_pre_ is not None else None,
+            W_pre=self.W_pre_.value if prefix else None,
+            z_prev=self.z_prev_.value if conformal and self.z_prev_ is not None else None,
+            scale=self.calibrated_tube_.scale_ if conformal and self.z_prev_ is not None else None,
+            psi_tr=None if conformal else self.psi_tr_.value, u_tr=None if conformal else self.u_tr_.value,
+            terminal=terminal)
 
     def _before_solve(self, lp: "LayerProblem", psi) -> None:
         """Hook run before each layer's solve (``rkmpc-qp``: warm start)."""

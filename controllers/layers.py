@@ -1,0 +1,300 @@
+"""The condensed problems of the tube MPC's layers, emitted from numpy (the numeric problem layer of ``rkmpc``).
+
+One part with one contract: given the task, the horizon and this step's
+numbers (:class:`LayerNumbers`), :meth:`TubeLayers.data` returns the problem
+of one fallback layer as :class:`~controllers.solvers.QPData` (no cone) or
+:class:`~controllers.solvers.ConeData` (second-order cones of the Lipschitz
+tube's distances or its terminal ellipsoid), with the layout of the decision
+vector. It knows nothing of models, calibration or solvers: the controller
+(:class:`~controllers.rkmpc.RobustKoopmanMPC`) computes the numbers
+(prediction matrices, condensed cost, back-offs, distances' anchor points)
+and hands the data to a solver of :mod:`controllers.solvers`; CVXPY stays
+the reference for the same problems (``formulation: cvxpy``, and the tests
+that compare both on recorded states).
+
+The layers (``rkmpc``'s module docstring, item 7) and the constraints each holds,
+with the surrogate states eliminated, ``vec(S) = free + pred vec(U)``:
+
+==============  =============================================================
+``""``          (6d), the state rows tightened by ``Gamma`` at every step (12)
+``tube-prefix`` as ``""`` with the back-offs zeroed after the first ``K``
+                steps (the numbers' ``gamma_pre`` / ``W_pre``), no terminal
+                constraint
+``soft-tube``   (6d), untightened state rows hard, tightened rows hard at
+                step 1 and with slack ``sig >= 0`` (exact L1 penalty) after
+``nominal``     (6d), untightened state rows hard
+``soft``        (6d), untightened state rows with slack ``nu >= 0`` (exact L1
+                penalty)
+==============  =============================================================
+
+The back-offs: ``Gamma = gamma`` (calibrated tube, response / empirical
+shapes), ``gamma + W s`` (calibrated tube, incremental shape, with ``s_j >=
+||([S_j; u_j] - z_prev) / scale||_inf`` as ``2 (N + m)`` rows per step) or
+``W s`` (Lipschitz tube, with ``s_j >= ||[S_j - psi_tr_j; u_j - u_tr_j]||``
+in the norm of its distance part, :mod:`controllers.distance`).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .solvers import ConeData, QPData
+
+__all__ = ["TUBE_LAYERS", "LayerNumbers", "TubeLayers"]
+
+#: The layers whose state rows carry the tube.
+TUBE_LAYERS = ("", "tube-prefix", "soft-tube")
+
+
+@dataclass
+class LayerNumbers:
+    """This step's numbers of the layer problems (what the controller's ``Parameter`` s hold).
+
+    Parameters
+    ----------
+    pred, free : ndarray
+        The prediction matrix ``(N (T+1), m T)`` and free response ``(N (T+1),)``:
+        ``vec(S) = free + pred vec(U)``.
+    hessian, gradient, cost0 : ndarray, ndarray, float
+        The condensed tracking cost ``u' H u + f' u + c0`` (``rkmpc``'s ``_set_hessian``).
+    gamma, W : ndarray or None
+        The tube's constant back-offs ``(n_s, T)`` (calibrated tube) and the
+        weights ``(n_s T, T)`` of the distances ``s`` (incremental shape,
+        Lipschitz tube); ``None`` where the tube has none.
+    gamma_pre, W_pre : ndarray or None
+        The same for the ``tube-prefix`` layer (zero after its ``K`` steps).
+    z_prev, scale : ndarray or None
+        Incremental shape: the point ``z_{t-1}`` the distances are measured
+        from, and the data scale per coordinate.
+    psi_tr, u_tr : ndarray or None
+        Lipschitz tube: the data points ``(N, T)``, ``(m, T)`` the distances
+        are measured to.
+    terminal : tuple or None
+        Lipschitz tube with a certified ellipsoid: ``(P^(1/2), psi_st,
+        Wterm)``; ``None``: no terminal constraint.
+    """
+
+    pred: np.ndarray
+    free: np.ndarray
+    hessian: np.ndarray
+    gradient: np.ndarray
+    cost0: float
+    gamma: np.ndarray | None = None
+    W: np.ndarray | None = None
+    gamma_pre: np.ndarray | None = None
+    W_pre: np.ndarray | None = None
+    z_prev: np.ndarray | None = None
+    scale: np.ndarray | None = None
+    psi_tr: np.ndarray | None = None
+    u_tr: np.ndarray | None = None
+    terminal: tuple | None = None
+
+
+class TubeLayers:
+    """The condensed problem of each layer of a tube MPC, from numpy (module docstring).
+
+    Parameters
+    ----------
+    task : Task
+        Its state rows ``P x <= q`` and input set ``H u <= g``.
+    C : ndarray (n, N)
+        The output map of the lifted state.
+    n_inputs, horizon : int
+        ``m`` and ``T``.
+    tube : {"conformal", "lipschitz"}
+        Which back-offs the tube layers carry.
+    distance : Distance or None
+        The Lipschitz tube's distance part (:mod:`controllers.distance`).
+    tube_penalty, slack_penalty : float
+        The exact L1 penalties of ``sig`` / ``sig_T`` (``soft-tube``) and ``nu`` (``soft``).
+
+    The constant blocks (task and horizon only) are made once per instance
+    (:meth:`const`); a new task or fit makes a new instance.
+    """
+
+    def __init__(self, task, C, n_inputs: int, horizon: int, tube: str, distance=None, *,
+                 tube_penalty: float, slack_penalty: float):
+        self.task, self.C, self.n_in, self.horizon = task, C, int(n_inputs), int(horizon)
+        self.tube, self.distance = tube, distance
+        self.tube_penalty, self.slack_penalty = tube_penalty, slack_penalty
+        self._consts: dict = {}
+
+    def const(self, name: str, make):
+        """A constant block of the problem data (task and horizon only), made once.
+
+        Read-only: callers copy it into their own arrays (``G[:, :k] = ...``)
+        or use it as an operand, never write into it.
+        """
+        cache = self._consts
+        if name not in cache:
+            cache[name] = make()
+        return cache[name]
+
+    def data(self, layer: str, nums: LayerNumbers):
+        """The problem of ``layer`` as numeric data: ``(QPData or ConeData, layout)``.
+
+        Decision vector ``x = [vec(U); s; aux; slacks]`` (``layout`` names the
+        slices):
+
+        * cost: ``u' H u + f' u + c0`` plus the exact L1 penalties
+          ``slack_penalty sum(nu)`` (``soft``) and ``tube_penalty sum(sig)
+          (+ sig_T)`` (``soft-tube``);
+        * ``H u_t <= g`` (6d); the state rows ``X = (I_T kron P C)(free[N:] +
+          pred[N:] u)`` against ``q``, tightened by ``Gamma`` in the tube
+          layers (12): ``Gamma = W s`` (Lipschitz), ``gamma`` (+ ``W s``
+          with the incremental shape), the first step hard and the rest with
+          slack ``sig >= 0`` (``soft-tube``), or with slack ``nu >= 0`` (``soft``);
+        * distances (Lipschitz tube, the distance part's ``numeric_rows``): ``s_j >=
+          ||[S_j - psi_tr_j; u_j - u_tr_j]||``; incremental shape: ``s_j >=
+          ||([S_j; u_j] - z_prev) / scale||_inf`` as ``2 (N + m)`` rows each;
+          ``s >= 0``;
+        * terminal ellipsoid (Lipschitz tube): ``||P^(1/2)(S_T - psi_st)||_2 +
+          Wterm' s <= 1 (+ sig_T)``.
+        """
+        task, C = self.task, self.C
+        n_in, T = self.n_in, self.horizon
+        N = C.shape[1]
+        nu_ = n_in * T
+        P, q, Hin, g = task.P, task.q, task.H, task.g
+        n_s = P.shape[0]
+        pred, free = nums.pred, nums.free
+        const = self.const
+        conformal = self.tube == "conformal" and layer in TUBE_LAYERS and n_s > 0
+        has_terminal = nums.terminal is not None
+        tube = self.tube == "lipschitz" and layer in TUBE_LAYERS and (n_s > 0 or has_terminal)
+        incremental = conformal and nums.z_prev is not None
+        terminal = tube and has_terminal and layer != "tube-prefix"
+        prefix = layer == "tube-prefix"     # the tube's numbers zeroed after the first K steps
+        layout, n = {"u": (0, nu_)}, nu_
+        nonneg = []
+
+        def add(name, size, sign=True):
+            nonlocal n
+            layout[name] = (n, n + size)
+            if sign:
+                nonneg.append(name)
+            n += size
+
+        if tube or incremental:
+            add("s", T)
+        k = N + n_in
+        # [S_j; u_j] = Mz_j u + [free_j; 0], j = 0..T-1
+        Mz = np.concatenate([pred[:T * N].reshape(T, N, nu_), const("eye_u", lambda: np.eye(nu_).reshape(T, n_in, nu_))],
+                            axis=1)
+        cz = np.concatenate([free[:T * N].reshape(T, N), np.zeros((T, n_in))], axis=1)
+        if tube:
+            for name, size, sign in self.distance.numeric_vars(k, T):
+                add(name, size, sign)
+        if n_s and layer == "soft-tube" and T > 1:
+            add("sig", n_s * (T - 1))
+        if n_s and layer == "soft":
+            add("nu", n_s * T)
+        if terminal and layer != "":
+            add("sig_T", 1)
+        if terminal:
+            for name, size, sign in self.distance.numeric_terminal_vars(N):
+                add(name, size, sign)
+        G_rows, h_rows, socs = [], [], []
+
+        def rows(n_rows):
+            G = np.zeros((n_rows, n))
+            G_rows.append(G)
+            return G
+
+        # (6d): H u_t <= g
+        G = rows(Hin.shape[0] * T)
+        G[:, :nu_] = const("H_blk", lambda: np.kron(np.eye(T), Hin))
+        h_rows.append(const("g_T", lambda: np.tile(g, T)))
+        if n_s:
+            PC = P @ C
+            Xu = np.matmul(PC, pred[N:].reshape(T, N, nu_)).reshape(n_s * T, nu_)   # vec_F(X) = Xu u + Xc
+            Xc = (PC @ free[N:].reshape(T, N).T).ravel(order="F")
+            qT = const("q_T", lambda: np.tile(q, T))
+            gam_c = np.zeros(n_s * T)
+            W = None
+            if conformal:
+                gam_c = (nums.gamma_pre if prefix else nums.gamma).ravel(order="F")
+                if incremental:
+                    W = nums.W_pre if prefix else nums.W
+            elif tube:
+                W = nums.W_pre if prefix else nums.W
+            tight = layer in TUBE_LAYERS and (conformal or tube)
+            if layer == "soft-tube" and tight:
+                G = rows(n_s * T)                         # untightened, hard
+                G[:, :nu_] = Xu
+                h_rows.append(qT - Xc)
+            G = rows(n_s * T)
+            G[:, :nu_] = Xu
+            h = qT - Xc
+            if tight:
+                h = h - gam_c
+                if W is not None:
+                    i, j = layout["s"]
+                    G[:, i:j] = W
+                if layer == "soft-tube" and T > 1:
+                    i, j = layout["sig"]
+                    G[n_s:, i:j] = -np.eye(n_s * (T - 1))
+            if layer == "soft":
+                i, j = layout["nu"]
+                G[:, i:j] = -np.eye(n_s * T)
+            h_rows.append(h)
+        if incremental:
+            # |([S_j; u_j] - z_prev) / scale| <= s_j, entrywise
+            inv = 1.0 / nums.scale
+            D = (Mz * inv[None, :, None]).reshape(k * T, nu_)
+            d = ((cz - nums.z_prev[None, :]) * inv[None, :]).ravel()
+            K = const("ones_blk", lambda: np.kron(np.eye(T), np.ones((k, 1))))
+            i, j = layout["s"]
+            for sgn in (1.0, -1.0):
+                G = rows(k * T)
+                G[:, :nu_] = sgn * D
+                G[:, i:j] = -K
+                h_rows.append(-sgn * d)
+        if tube:
+            ztr = np.vstack([nums.psi_tr, nums.u_tr]).T               # (T, k)
+            lin, cones = self.distance.numeric_rows(Mz, cz - ztr, layout, n, const=const)
+            for G, h in lin:
+                G_rows.append(G)
+                h_rows.append(h)
+            socs += cones
+        if terminal:
+            Ph, psi_st, Wterm = nums.terminal
+            vu = Ph @ pred[T * N:(T + 1) * N]                                        # P^(1/2) S_T = vu u + vc
+            vc = Ph @ (free[T * N:(T + 1) * N] - psi_st)
+            lin, cones, bound = self.distance.numeric_terminal(vu, vc, layout, n, Wterm)
+            for G, h in lin:
+                G_rows.append(G)
+                h_rows.append(h)
+            socs += cones
+            # bound(x) + Wterm' s <= 1 (+ sig_T):  bound is a row (g_b, h_b) with bound = g_b x + h_b, or the SOC's
+            if bound is not None:
+                G = rows(1)
+                G[0] = bound[0]
+                i, j = layout["s"]
+                G[0, i:j] += Wterm
+                if layer != "":
+                    G[0, layout["sig_T"][0]] = -1.0
+                h_rows.append(np.array([1.0 - bound[1]]))
+        H = np.zeros((n, n))
+        H[:nu_, :nu_] = 2.0 * nums.hessian
+        f = np.zeros(n)
+        f[:nu_] = nums.gradient
+        for name, pen in (("sig", self.tube_penalty), ("nu", self.slack_penalty), ("sig_T", self.tube_penalty)):
+            if name in layout:
+                i, j = layout[name]
+                f[i:j] = pen
+        c0 = float(nums.cost0)
+        G = np.vstack(G_rows)
+        h = np.concatenate(h_rows)
+        lb = np.full(n, -np.inf)
+        for name in nonneg:
+            i, j = layout[name]
+            lb[i:j] = 0.0
+        if not socs:
+            return QPData(H, f, G, np.full(h.shape, -np.inf), h, lb=lb, c0=c0), layout
+        bnd = np.isfinite(lb)
+        A = [G, -np.eye(n)[bnd]] + [Gs for Gs, _ in socs]
+        b = [h, -lb[bnd]] + [hs for _, hs in socs]
+        cones = [("nonneg", G.shape[0] + int(bnd.sum()))] + [("soc", hs.shape[0]) for _, hs in socs]
+        return ConeData(H, f, np.vstack(A), np.concatenate(b), cones, c0), layout
