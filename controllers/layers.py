@@ -41,7 +41,7 @@ import numpy as np
 
 from .solvers import ConeData, QPData
 
-__all__ = ["TUBE_LAYERS", "LayerNumbers", "TubeLayers"]
+__all__ = ["TUBE_LAYERS", "LayerNumbers", "TubeLayers", "largest_feasible"]
 
 #: The layers whose state rows carry the tube.
 TUBE_LAYERS = ("", "tube-prefix", "soft-tube")
@@ -298,3 +298,45 @@ class TubeLayers:
         b = [h, -lb[bnd]] + [hs for _, hs in socs]
         cones = [("nonneg", G.shape[0] + int(bnd.sum()))] + [("soc", hs.shape[0]) for _, hs in socs]
         return ConeData(H, f, np.vstack(A), np.concatenate(b), cones, c0), layout
+
+
+def largest_feasible(probe, lo: int, hi: int, start: int | None = None) -> int:
+    """The largest ``K`` in ``(lo, hi)`` with ``probe(K)`` true, or ``lo`` if there is none.
+
+    For the ``tube-prefix`` layer (``rkmpc``'s ``_solve_prefix``): ``probe(K)``
+    solves the problem that keeps the tube for ``K`` steps and says whether
+    it is feasible. Feasibility must be monotone (true up to some ``K*``,
+    false after), which holds there because each larger ``K`` only adds
+    constraints. ``lo`` is known feasible (or the floor, ``0``), ``hi``
+    known infeasible; ``probe`` is called at most once per ``K``.
+
+    ``start=None``: bisection, ``ceil(log2(hi - lo))`` probes. Otherwise the
+    search probes ``start`` (clamped into ``(lo, hi)``) first and gallops
+    from it by doubling steps, up while feasible or down while not, then
+    bisects the bracket left: 2 probes when ``K*`` is ``start`` or ``start -
+    1``, and never more than about twice the bisection's.
+    """
+    lo, hi = int(lo), int(hi)
+    if start is not None and hi - lo > 1:
+        g = min(max(int(start), lo + 1), hi - 1)
+        if probe(g):
+            lo, step = g, 1
+            while lo + step < hi:
+                if not probe(lo + step):
+                    hi = lo + step
+                    break
+                lo, step = lo + step, 2 * step
+        else:
+            hi, step = g, 1
+            while hi - step > lo:
+                if probe(hi - step):
+                    lo = hi - step
+                    break
+                hi, step = hi - step, 2 * step
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if probe(mid):
+            lo = mid
+        else:
+            hi = mid
+    return lo

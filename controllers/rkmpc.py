@@ -167,7 +167,7 @@ from rkmpc_bench.online import ONLINE_MODES, RIDGE_RULES, OnlineData
 from .base import StepStats
 from .distance import DISTANCES
 from .mpc import KoopmanMPC, assign, matrix_sqrt
-from .layers import LayerNumbers, TubeLayers
+from .layers import LayerNumbers, TubeLayers, largest_feasible
 from .solvers import SOLVERS, QPData, SolverSettings
 from .conformal import CONFORMAL_SHAPES, CalibratedTube, heldout_records, prediction_skill, scaled_distance
 from .tube import LIPSCHITZ, LipschitzTube, opposite_row_pairs
@@ -869,9 +869,18 @@ class RobustKoopmanMPC(KoopmanMPC):
         ``k > K`` set to zero (the untightened constraint (6e) there):
         ``p_i' C S_k + Gamma_{i,k} <= q_i`` for ``k <= K``, ``p_i' C S_k <= q_i``
         after. Its feasible set shrinks as ``K`` grows (``Gamma >= 0`` adds
-        constraints), so bisection on ``K`` in ``[1, T - 1]`` finds the
-        largest feasible ``K`` in ``ceil(log2 T)`` solves, plus one to restore
-        the answer of that ``K`` when the last solve was another. ``K = T`` is
+        constraints), so feasibility is monotone in ``K`` and any search that
+        brackets the boundary finds the same largest feasible ``K`` in ``[1, T - 1]``.
+        The search starts one above the ``K`` of the last prefix step of the
+        episode, gallops up (while feasible) or down (while not) by doubling
+        steps, and bisects what is left: two solves when ``K`` stays or grows
+        by one, as on consecutive prefix steps (measured: 2 on most such steps
+        of ``duffing_paper`` instead of the 4 of a bisection); the first
+        prefix step of an episode bisects, in ``ceil(log2 T)`` solves. The
+        answer of that ``K`` is the one of its own solve, kept on the numeric
+        path with a solver whose result does not depend on the solves before
+        it (:meth:`_prefix_answers_kept`), else solved again when the last
+        solve was of another ``K``. ``K = T`` is
         the robust layer (it failed), ``K = 0`` the ``nominal`` layer; the
         pair certificate of :meth:`_tube_infeasible` caps ``K``. Such a plan
         is not certified: the calibration is of whole-horizon tubes, and the
@@ -915,23 +924,47 @@ class RobustKoopmanMPC(KoopmanMPC):
 
         lo, hi = 0, min(T, self._prefix_cap + 1)      # lo: feasible (or 0), hi: infeasible
         t_total, status_lo, status_last, last = t_n, "infeasible", "infeasible", None
-        while hi - lo > 1:
-            mid = (lo + hi) // 2
-            set_prefix(mid)
+        answers = {}                                  # K -> the numeric answer of its feasible solve
+
+        def probe(K) -> bool:
+            nonlocal t_total, last, status_last, status_lo
+            set_prefix(K)
             status, t = self._solve_layer(lp, psi)
             t_total += t if np.isfinite(t) else 0.0
-            last, status_last = mid, status
-            if self.solved(status):
-                lo, status_lo = mid, status
-            else:
-                hi = mid
+            last, status_last = K, status
+            if not self.solved(status):
+                return False
+            status_lo = status
+            if self.numeric:
+                answers[K] = self._numeric_answer
+            return True
+
+        guess = getattr(self, "_prefix_guess", 0)
+        lo = largest_feasible(probe, lo, hi, start=guess + 1 if guess else None)
         if lo == 0:
             return status_last, t_total, 0, lp, status_n
+        self._prefix_guess = lo
         if last != lo:
-            set_prefix(lo)
-            status_lo, t = self._solve_layer(lp, psi)
-            t_total += t if np.isfinite(t) else 0.0
+            if self._prefix_answers_kept(lp):         # the same data give the same answer: no second solve
+                self._numeric_answer = answers[lo]
+                set_prefix(lo)
+            else:
+                set_prefix(lo)
+                status_lo, t = self._solve_layer(lp, psi)
+                t_total += t if np.isfinite(t) else 0.0
         return status_lo, t_total, lo, lp, status_n
+
+    def _prefix_answers_kept(self, lp: "LayerProblem") -> bool:
+        """Whether the prefix search may keep a probe's answer instead of solving its ``K`` again.
+
+        Only on the numeric path, and only with a solver whose result does
+        not depend on the solves before it (:attr:`~controllers.solvers.Solver.keeps_state`):
+        then the kept answer is the one a second solve would give, bit for bit.
+        """
+        if not self.numeric:
+            return False
+        solver = self._numeric_solvers.get(lp.layer)
+        return solver is not None and not solver.keeps_state
 
     def _one_step_safe(self, psi, U, S) -> bool:
         """Whether the one-step tube keeps the next state of plan ``(U, S)`` inside the safe set (item 8).
@@ -959,6 +992,7 @@ class RobustKoopmanMPC(KoopmanMPC):
 
     def reset(self, obs, task) -> None:
         super().reset(obs, task)
+        self._prefix_guess = 0   # the last K of the tube-prefix search in this episode (0: none yet)
         if self.safe_policy_ is not None:
             self.safe_policy_.reset(np.asarray(obs, dtype=float), task)
 

@@ -250,6 +250,16 @@ class Solver:
     def __init__(self, settings: SolverSettings):
         self.settings = settings
 
+    @property
+    def keeps_state(self) -> bool:
+        """Whether a solve depends on the solves before it (a warm start, a reused object).
+
+        ``False``: the same data give the same result whatever was solved
+        before (DAQP, ECOS, Clarabel without ``reuse``), so a caller may keep
+        an earlier result instead of solving its data again.
+        """
+        return False
+
     def solve(self, data) -> SolveResult:
         try:
             res = self._solve(data)
@@ -342,6 +352,8 @@ class OSQPSolver(Solver):
     ``last_y`` holds the duals of the last solve that found a solution (``None`` after one that did not).
     """
 
+    keeps_state = True   # warm-started from its last iterate (or what warm_start gave)
+
     def __init__(self, settings: SolverSettings):
         super().__init__(settings)
         self._osqp = None
@@ -411,6 +423,8 @@ class OSQPSolver(Solver):
 
 class ClarabelSolver(Solver):
     """Clarabel through ``clarabel.DefaultSolver`` (module docstring)."""
+
+    keeps_state = property(lambda self: bool(self.settings.reuse), doc="With ``reuse``: the kept, updated solver.")
 
     def __init__(self, settings: SolverSettings):
         super().__init__(settings)

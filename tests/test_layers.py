@@ -1,0 +1,47 @@
+"""The layer problems' part (controllers/layers.py): the tube-prefix search and the emitted data."""
+import math
+
+import numpy as np
+from hypothesis import given, settings, strategies as st
+
+from rkmpc_bench.controllers.layers import largest_feasible
+
+
+def _probe_upto(k_star):
+    calls = []
+
+    def probe(K):
+        calls.append(K)
+        return K <= k_star
+
+    return probe, calls
+
+
+@settings(max_examples=300, deadline=None)
+@given(T=st.integers(2, 40), data=st.data())
+def test_largest_feasible_finds_the_boundary_from_any_start(T, data):
+    """For a monotone probe, every start finds the same largest feasible K as an exhaustive scan, each K probed once."""
+    k_star = data.draw(st.integers(0, T - 1), label="k_star")       # 0: no K >= 1 is feasible
+    start = data.draw(st.one_of(st.none(), st.integers(-3, T + 3)), label="start")
+    probe, calls = _probe_upto(k_star)
+    assert largest_feasible(probe, 0, T, start=start) == k_star
+    assert len(calls) == len(set(calls))                              # never the same K twice
+    assert all(0 < K < T for K in calls)
+    bisect = math.ceil(math.log2(T))
+    assert len(calls) <= (bisect if start is None else 2 * bisect + 2)
+
+
+def test_largest_feasible_takes_two_probes_when_k_stays_or_grows_by_one():
+    """The warm start of consecutive prefix steps: K* = start or start - 1 costs two solves (bisection: four at T = 10)."""
+    for k_star in range(1, 9):
+        for start in (k_star, k_star + 1):
+            probe, calls = _probe_upto(k_star)
+            assert largest_feasible(probe, 0, 10, start=start) == k_star
+            assert len(calls) == 2, (k_star, start, calls)
+    probe, calls = _probe_upto(4)
+    assert largest_feasible(probe, 0, 10) == 4 and len(calls) == 4   # bisection: ceil(log2 10) probes
+
+
+def test_largest_feasible_with_an_empty_bracket_probes_nothing():
+    probe, calls = _probe_upto(5)
+    assert largest_feasible(probe, 3, 4, start=7) == 3 and calls == []
