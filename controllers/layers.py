@@ -41,7 +41,7 @@ import numpy as np
 
 from .solvers import ConeData, QPData
 
-__all__ = ["TUBE_LAYERS", "LayerNumbers", "TubeLayers", "largest_feasible"]
+__all__ = ["TUBE_LAYERS", "LayerNumbers", "TubeLayers", "largest_feasible", "pair_certificate"]
 
 #: The layers whose state rows carry the tube.
 TUBE_LAYERS = ("", "tube-prefix", "soft-tube")
@@ -340,3 +340,25 @@ def largest_feasible(probe, lo: int, hi: int, start: int | None = None) -> int:
         else:
             hi = mid
     return lo
+
+
+def pair_certificate(widths, base=None, slope=None, s0: float = 0.0) -> np.ndarray:
+    """Where a box's two tightened sides already leave no room: ``(T, pairs)``, true where the tube layer is infeasible.
+
+    For a pair of opposite constraint rows ``p_i = -p_k`` (the two sides of
+    a box, :func:`~controllers.tube.opposite_row_pairs`, ``widths = q_i +
+    q_k``), adding the two tightened constraints of step ``t`` cancels the
+    plan: every feasible plan has ``Gamma_{i,t} + Gamma_{k,t} <= q_i + q_k``.
+    With ``Gamma = gamma + W s``, ``W >= 0`` and ``s_0`` bounded below by a
+    distance of the given ``S_0 = Psi_0`` alone (``s0``), the left side is at
+    least ``base + s0 slope``, with ``base = gamma_i + gamma_k`` (``None``:
+    no constant part) and ``slope = W[i,t,0] + W[k,t,0]`` (``None``: no
+    distance part). Where that exceeds the width (relative and absolute
+    margins of ``1e-9``), no plan keeps the tube at step ``t``. Sufficient,
+    not necessary: a ``False`` proves nothing.
+    """
+    if base is None:
+        pair_sum = slope * s0
+    else:
+        pair_sum = base if slope is None else base + s0 * slope
+    return pair_sum > widths * (1 + 1e-9) + 1e-9

@@ -167,7 +167,7 @@ from rkmpc_bench.online import ONLINE_MODES, RIDGE_RULES, OnlineData
 from .base import StepStats
 from .distance import DISTANCES
 from .mpc import KoopmanMPC, assign, matrix_sqrt
-from .layers import LayerNumbers, TubeLayers, largest_feasible
+from .layers import LayerNumbers, TubeLayers, largest_feasible, pair_certificate
 from .solvers import SOLVERS, QPData, SolverSettings
 from .conformal import CONFORMAL_SHAPES, CalibratedTube, heldout_records, prediction_skill, scaled_distance
 from .tube import LIPSCHITZ, LipschitzTube, opposite_row_pairs
@@ -666,6 +666,14 @@ class RobustKoopmanMPC(KoopmanMPC):
             self._W_value = W
             assign(self.W_, self._W_value)
             self._backoff_incremental = incremental
+        # the pair certificate's sums (_tube_infeasible), once per change of the values, not per step
+        i, k, _ = self._pairs
+        if i.size:
+            g = self._gamma_value
+            self._pair_gamma = (g[i] + g[k]).T                                    # (T, pairs)
+            if W is not None:
+                W0 = W[:, 0].reshape((g.shape[0], self.horizon), order="F")
+                self._pair_Wc0 = (W0[i] + W0[k]).T
 
     # the calibrated tube's figures that the layers read (:class:`~.conformal.CalibratedTube`)
     c_hat_ = property(lambda self: self.calibrated_tube_.c_hat_, doc="The calibrated tube's current threshold.")
@@ -1098,19 +1106,17 @@ class RobustKoopmanMPC(KoopmanMPC):
             return set()
         if self.tube == "conformal":
             # constant back-offs: Gamma_i + Gamma_k > q_i + q_k at some step proves the robust layer infeasible
-            g = self._gamma_value
-            pair_sum = (g[self._pairs[0]] + g[self._pairs[1]]).T                  # (T, pairs)
+            base, slope, s0 = self._pair_gamma, None, 0.0
             if self.z_prev_ is not None and self._incremental_now():
                 # + (W[i,t,0] + W[k,t,0]) s_0 with s_0 >= ||(Psi_t - Psi_{t-1}) / scale||_inf (S_0 = Psi_t is given)
                 N = psi.shape[0]
                 s0 = float(np.max(np.abs((psi - self.z_prev_.value[:N]) / self.calibrated_tube_.scale_[:N])))
-                W0 = self._W_value[:, 0].reshape((g.shape[0], self.horizon), order="F")
-                pair_sum = pair_sum + s0 * (W0[self._pairs[0]] + W0[self._pairs[1]]).T
+                slope = self._pair_Wc0
         else:
             d0 = psi - self.psi_tr_.value[:, 0]
             s0 = float(self.distance_.least(np.vstack([d0[:, None], np.zeros((self.u_tr_.shape[0], 1))]))[0])
-            pair_sum = self._pair_W0 * s0                                         # (T, pairs)
-        excess = pair_sum > self._pairs[2] * (1 + 1e-9) + 1e-9
+            base, slope = None, self._pair_W0
+        excess = pair_certificate(self._pairs[2], base, slope, s0)
         bad = np.flatnonzero(np.any(excess, axis=1))
         self._prefix_cap = int(bad[0]) if bad.size else self.horizon   # a prefix K > this is infeasible too
         out = set()

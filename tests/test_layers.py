@@ -45,3 +45,19 @@ def test_largest_feasible_takes_two_probes_when_k_stays_or_grows_by_one():
 def test_largest_feasible_with_an_empty_bracket_probes_nothing():
     probe, calls = _probe_upto(5)
     assert largest_feasible(probe, 3, 4, start=7) == 3 and calls == []
+
+
+def test_pair_certificate_is_the_sum_of_the_two_sides_against_the_width():
+    """Infeasible exactly where base + s0 slope exceeds the box's width (beyond the 1e-9 margins); None parts are absent."""
+    from rkmpc_bench.controllers.layers import pair_certificate
+
+    widths = np.array([1.0, 2.0])
+    base = np.array([[0.2, 0.5], [0.9, 1.5]])          # (T = 2, pairs = 2)
+    slope = np.array([[0.1, 0.1], [0.2, 0.3]])
+    np.testing.assert_array_equal(pair_certificate(widths, base), [[False, False], [False, False]])
+    np.testing.assert_array_equal(pair_certificate(widths, base, slope, 1.0), [[False, False], [True, False]])
+    np.testing.assert_array_equal(pair_certificate(widths, base, slope, 2.0), [[False, False], [True, True]])
+    np.testing.assert_array_equal(pair_certificate(widths, None, slope, 5.0), [[False, False], [False, False]])
+    np.testing.assert_array_equal(pair_certificate(widths, None, slope, 5.0 + 1e-6), [[False, False], [True, False]])
+    # a sum equal to the width is feasible (the plan may touch both tightened sides)
+    assert not pair_certificate(np.array([1.0]), np.array([[1.0]])).any()
