@@ -119,6 +119,7 @@ class TubeLayers:
         self.tube, self.distance = tube, distance
         self.tube_penalty, self.slack_penalty = tube_penalty, slack_penalty
         self._consts: dict = {}
+        self._structures: dict = {}   # layer -> _Structure (made again when the model or W changes)
 
     def const(self, name: str, make):
         """A constant block of the problem data (task and horizon only), made once.
@@ -152,20 +153,43 @@ class TubeLayers:
         * terminal ellipsoid (Lipschitz tube): ``||P^(1/2)(S_T - psi_st)||_2 +
           Wterm' s <= 1 (+ sig_T)``.
         """
-        task, C = self.task, self.C
-        n_in, T = self.n_in, self.horizon
-        N = C.shape[1]
-        nu_ = n_in * T
-        P, q, Hin, g = task.P, task.q, task.H, task.g
-        n_s = P.shape[0]
-        pred, free = nums.pred, nums.free
-        const = self.const
+        fl = self._flags(layer, nums)
+        if fl.tube:          # the Lipschitz tube's distance rows mix matrix and vector parts: made whole
+            return self._assemble(layer, nums, fl)
+        st = self._structure(layer, nums, fl)
+        f = st.f.copy()
+        f[:self.n_in * self.horizon] = nums.gradient
+        h = np.concatenate(self._rhs(layer, nums, fl))
+        return QPData(st.H, f, st.G, st.l, h, lb=st.lb, c0=float(nums.cost0)), st.layout
+
+    def prepare(self, layer: str, nums: LayerNumbers) -> None:
+        """Make the matrix of ``layer`` for these numbers now, so that :meth:`data` only fills the right side.
+
+        For a controller's update after a model refresh (its ``observe``,
+        after the step): the next :meth:`data` call with the same ``pred``,
+        weights, scale and Hessian reuses it. Lipschitz-tube layers are made
+        whole at every call; for them this does nothing.
+        """
+        fl = self._flags(layer, nums)
+        if not fl.tube:
+            self._structure(layer, nums, fl)
+
+    # the parts of :meth:`data`: which constraints a layer holds, its variables, its rows' matrix and right side
+    def _flags(self, layer: str, nums: LayerNumbers) -> "_Flags":
+        n_s = self.task.P.shape[0]
         conformal = self.tube == "conformal" and layer in TUBE_LAYERS and n_s > 0
         has_terminal = nums.terminal is not None
         tube = self.tube == "lipschitz" and layer in TUBE_LAYERS and (n_s > 0 or has_terminal)
         incremental = conformal and nums.z_prev is not None
-        terminal = tube and has_terminal and layer != "tube-prefix"
-        prefix = layer == "tube-prefix"     # the tube's numbers zeroed after the first K steps
+        return _Flags(conformal=conformal, tube=tube, incremental=incremental,
+                      terminal=tube and has_terminal and layer != "tube-prefix",
+                      prefix=layer == "tube-prefix")     # the tube's numbers zeroed after the first K steps
+
+    def _layout(self, layer: str, fl: "_Flags") -> tuple[dict, int, list]:
+        """``(layout, n, nonneg)``: the slices of the decision vector, its size and its nonnegative parts."""
+        n_in, T = self.n_in, self.horizon
+        N, n_s = self.C.shape[1], self.task.P.shape[0]
+        nu_ = n_in * T
         layout, n = {"u": (0, nu_)}, nu_
         nonneg = []
 
@@ -176,59 +200,64 @@ class TubeLayers:
                 nonneg.append(name)
             n += size
 
-        if tube or incremental:
+        if fl.tube or fl.incremental:
             add("s", T)
-        k = N + n_in
-        # [S_j; u_j] = Mz_j u + [free_j; 0], j = 0..T-1
-        Mz = np.concatenate([pred[:T * N].reshape(T, N, nu_), const("eye_u", lambda: np.eye(nu_).reshape(T, n_in, nu_))],
-                            axis=1)
-        cz = np.concatenate([free[:T * N].reshape(T, N), np.zeros((T, n_in))], axis=1)
-        if tube:
-            for name, size, sign in self.distance.numeric_vars(k, T):
+        if fl.tube:
+            for name, size, sign in self.distance.numeric_vars(N + n_in, T):
                 add(name, size, sign)
         if n_s and layer == "soft-tube" and T > 1:
             add("sig", n_s * (T - 1))
         if n_s and layer == "soft":
             add("nu", n_s * T)
-        if terminal and layer != "":
+        if fl.terminal and layer != "":
             add("sig_T", 1)
-        if terminal:
+        if fl.terminal:
             for name, size, sign in self.distance.numeric_terminal_vars(N):
                 add(name, size, sign)
-        G_rows, h_rows, socs = [], [], []
+        return layout, n, nonneg
+
+    def _Mz(self, pred) -> np.ndarray:
+        """``[S_j; u_j] = Mz_j u + cz_j``, ``j = 0..T-1``: the input map ``(T, N + m, m T)``."""
+        N, nu_, T = self.C.shape[1], self.n_in * self.horizon, self.horizon
+        return np.concatenate([pred[:T * N].reshape(T, N, nu_),
+                               self.const("eye_u", lambda: np.eye(nu_).reshape(T, self.n_in, nu_))], axis=1)
+
+    def _cz(self, free) -> np.ndarray:
+        """The constant part ``cz`` ``(T, N + m)`` of :meth:`_Mz`."""
+        N, T = self.C.shape[1], self.horizon
+        return np.concatenate([free[:T * N].reshape(T, N), np.zeros((T, self.n_in))], axis=1)
+
+    def _matrix_rows(self, layer: str, nums: LayerNumbers, fl: "_Flags", layout: dict, n: int) -> list:
+        """The matrix blocks of the rows (6d), the state rows and the incremental distances, in order."""
+        task, C = self.task, self.C
+        n_in, T = self.n_in, self.horizon
+        N = C.shape[1]
+        nu_ = n_in * T
+        P, Hin = task.P, task.H
+        n_s = P.shape[0]
+        pred = nums.pred
+        G_rows = []
 
         def rows(n_rows):
             G = np.zeros((n_rows, n))
             G_rows.append(G)
             return G
 
-        # (6d): H u_t <= g
-        G = rows(Hin.shape[0] * T)
-        G[:, :nu_] = const("H_blk", lambda: np.kron(np.eye(T), Hin))
-        h_rows.append(const("g_T", lambda: np.tile(g, T)))
+        G = rows(Hin.shape[0] * T)                                                # (6d): H u_t <= g
+        G[:, :nu_] = self.const("H_blk", lambda: np.kron(np.eye(T), Hin))
         if n_s:
-            PC = P @ C
+            PC = self.const("PC", lambda: P @ C)
             Xu = np.matmul(PC, pred[N:].reshape(T, N, nu_)).reshape(n_s * T, nu_)   # vec_F(X) = Xu u + Xc
-            Xc = (PC @ free[N:].reshape(T, N).T).ravel(order="F")
-            qT = const("q_T", lambda: np.tile(q, T))
-            gam_c = np.zeros(n_s * T)
             W = None
-            if conformal:
-                gam_c = (nums.gamma_pre if prefix else nums.gamma).ravel(order="F")
-                if incremental:
-                    W = nums.W_pre if prefix else nums.W
-            elif tube:
-                W = nums.W_pre if prefix else nums.W
-            tight = layer in TUBE_LAYERS and (conformal or tube)
+            if fl.incremental or (fl.tube and not fl.conformal):
+                W = nums.W_pre if fl.prefix else nums.W
+            tight = layer in TUBE_LAYERS and (fl.conformal or fl.tube)
             if layer == "soft-tube" and tight:
                 G = rows(n_s * T)                         # untightened, hard
                 G[:, :nu_] = Xu
-                h_rows.append(qT - Xc)
             G = rows(n_s * T)
             G[:, :nu_] = Xu
-            h = qT - Xc
             if tight:
-                h = h - gam_c
                 if W is not None:
                     i, j = layout["s"]
                     G[:, i:j] = W
@@ -238,27 +267,111 @@ class TubeLayers:
             if layer == "soft":
                 i, j = layout["nu"]
                 G[:, i:j] = -np.eye(n_s * T)
-            h_rows.append(h)
-        if incremental:
+        if fl.incremental:
             # |([S_j; u_j] - z_prev) / scale| <= s_j, entrywise
+            k = N + n_in
             inv = 1.0 / nums.scale
-            D = (Mz * inv[None, :, None]).reshape(k * T, nu_)
-            d = ((cz - nums.z_prev[None, :]) * inv[None, :]).ravel()
-            K = const("ones_blk", lambda: np.kron(np.eye(T), np.ones((k, 1))))
+            D = (self._Mz(pred) * inv[None, :, None]).reshape(k * T, nu_)
+            K = self.const("ones_blk", lambda: np.kron(np.eye(T), np.ones((k, 1))))
             i, j = layout["s"]
             for sgn in (1.0, -1.0):
                 G = rows(k * T)
                 G[:, :nu_] = sgn * D
                 G[:, i:j] = -K
+        return G_rows
+
+    def _rhs(self, layer: str, nums: LayerNumbers, fl: "_Flags") -> list:
+        """The right sides of :meth:`_matrix_rows`' rows, in the same order (what changes at every step)."""
+        task, C = self.task, self.C
+        T = self.horizon
+        N = C.shape[1]
+        P, q, g = task.P, task.q, task.g
+        n_s = P.shape[0]
+        h_rows = [self.const("g_T", lambda: np.tile(g, T))]
+        if n_s:
+            PC = self.const("PC", lambda: P @ C)
+            Xc = (PC @ nums.free[N:].reshape(T, N).T).ravel(order="F")
+            qT = self.const("q_T", lambda: np.tile(q, T))
+            gam_c = np.zeros(n_s * T)
+            if fl.conformal:
+                gam_c = (nums.gamma_pre if fl.prefix else nums.gamma).ravel(order="F")
+            tight = layer in TUBE_LAYERS and (fl.conformal or fl.tube)
+            if layer == "soft-tube" and tight:
+                h_rows.append(qT - Xc)
+            h = qT - Xc
+            if tight:
+                h = h - gam_c
+            h_rows.append(h)
+        if fl.incremental:
+            inv = 1.0 / nums.scale
+            d = ((self._cz(nums.free) - nums.z_prev[None, :]) * inv[None, :]).ravel()
+            for sgn in (1.0, -1.0):
                 h_rows.append(-sgn * d)
-        if tube:
+        return h_rows
+
+    def _cost(self, nums: LayerNumbers, layout: dict, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(H, f)`` of the decision vector: the condensed cost and the exact penalties of the slacks."""
+        nu_ = self.n_in * self.horizon
+        H = np.zeros((n, n))
+        H[:nu_, :nu_] = 2.0 * nums.hessian
+        f = np.zeros(n)
+        f[:nu_] = nums.gradient
+        for name, pen in (("sig", self.tube_penalty), ("nu", self.slack_penalty), ("sig_T", self.tube_penalty)):
+            if name in layout:
+                i, j = layout[name]
+                f[i:j] = pen
+        return H, f
+
+    @staticmethod
+    def _lower(n: int, layout: dict, nonneg: list) -> np.ndarray:
+        lb = np.full(n, -np.inf)
+        for name in nonneg:
+            i, j = layout[name]
+            lb[i:j] = 0.0
+        return lb
+
+    def _structure(self, layer: str, nums: LayerNumbers, fl: "_Flags") -> "_Structure":
+        """The layer's matrix, Hessian, bounds and layout: made again only when the model or the tube's weights change.
+
+        They depend on ``pred``, on the weights ``W`` of the layer (the
+        prefix copy for ``tube-prefix``), on the data scale and on the
+        Hessian, which the controller changes only at a model refresh or a
+        new threshold (in its update, after the step), never in place: the
+        arrays themselves are the key (``is``). The matrix and Hessian handed
+        out are shared by the calls that hit: the solvers of
+        :mod:`controllers.solvers` never write into their data (DAQP's
+        ``solve`` needs writable buffers, so they are not flagged read-only).
+        """
+        W = (nums.W_pre if fl.prefix else nums.W) if fl.incremental else None
+        key = (nums.pred, W, nums.scale, nums.hessian)
+        hit = self._structures.get(layer)
+        if hit is not None and hit.flags == fl and all(a is b for a, b in zip(hit.key, key)):
+            return hit
+        layout, n, nonneg = self._layout(layer, fl)
+        G = np.vstack(self._matrix_rows(layer, nums, fl, layout, n))
+        H, f = self._cost(nums, layout, n)
+        st = _Structure(key=key, flags=fl, G=G, H=H, f=f, lb=self._lower(n, layout, nonneg),
+                        l=np.full(G.shape[0], -np.inf), layout=layout)
+        self._structures[layer] = st
+        return st
+
+    def _assemble(self, layer: str, nums: LayerNumbers, fl: "_Flags"):
+        """The whole problem of a Lipschitz-tube layer (distance rows, terminal ellipsoid), made at every call."""
+        N, T = self.C.shape[1], self.horizon
+        pred, free = nums.pred, nums.free
+        layout, n, nonneg = self._layout(layer, fl)
+        G_rows = self._matrix_rows(layer, nums, fl, layout, n)
+        h_rows = self._rhs(layer, nums, fl)
+        socs = []
+        if fl.tube:
             ztr = np.vstack([nums.psi_tr, nums.u_tr]).T               # (T, k)
-            lin, cones = self.distance.numeric_rows(Mz, cz - ztr, layout, n, const=const)
+            lin, cones = self.distance.numeric_rows(self._Mz(pred), self._cz(free) - ztr, layout, n,
+                                                    const=self.const)
             for G, h in lin:
                 G_rows.append(G)
                 h_rows.append(h)
             socs += cones
-        if terminal:
+        if fl.terminal:
             Ph, psi_st, Wterm = nums.terminal
             vu = Ph @ pred[T * N:(T + 1) * N]                                        # P^(1/2) S_T = vu u + vc
             vc = Ph @ (free[T * N:(T + 1) * N] - psi_st)
@@ -269,28 +382,19 @@ class TubeLayers:
             socs += cones
             # bound(x) + Wterm' s <= 1 (+ sig_T):  bound is a row (g_b, h_b) with bound = g_b x + h_b, or the SOC's
             if bound is not None:
-                G = rows(1)
+                G = np.zeros((1, n))
                 G[0] = bound[0]
                 i, j = layout["s"]
                 G[0, i:j] += Wterm
                 if layer != "":
                     G[0, layout["sig_T"][0]] = -1.0
+                G_rows.append(G)
                 h_rows.append(np.array([1.0 - bound[1]]))
-        H = np.zeros((n, n))
-        H[:nu_, :nu_] = 2.0 * nums.hessian
-        f = np.zeros(n)
-        f[:nu_] = nums.gradient
-        for name, pen in (("sig", self.tube_penalty), ("nu", self.slack_penalty), ("sig_T", self.tube_penalty)):
-            if name in layout:
-                i, j = layout[name]
-                f[i:j] = pen
+        H, f = self._cost(nums, layout, n)
         c0 = float(nums.cost0)
         G = np.vstack(G_rows)
         h = np.concatenate(h_rows)
-        lb = np.full(n, -np.inf)
-        for name in nonneg:
-            i, j = layout[name]
-            lb[i:j] = 0.0
+        lb = self._lower(n, layout, nonneg)
         if not socs:
             return QPData(H, f, G, np.full(h.shape, -np.inf), h, lb=lb, c0=c0), layout
         bnd = np.isfinite(lb)
@@ -298,6 +402,31 @@ class TubeLayers:
         b = [h, -lb[bnd]] + [hs for _, hs in socs]
         cones = [("nonneg", G.shape[0] + int(bnd.sum()))] + [("soc", hs.shape[0]) for _, hs in socs]
         return ConeData(H, f, np.vstack(A), np.concatenate(b), cones, c0), layout
+
+
+@dataclass(frozen=True)
+class _Flags:
+    """Which constraints a layer holds (:meth:`TubeLayers._flags`)."""
+
+    conformal: bool     # the calibrated tube's back-offs on the state rows
+    tube: bool          # the Lipschitz tube's distances (and the state rows' W s)
+    incremental: bool   # the incremental shape's distances to z_prev
+    terminal: bool      # the terminal ellipsoid
+    prefix: bool        # the tube-prefix layer's numbers
+
+
+@dataclass
+class _Structure:
+    """A layer's cached matrix, Hessian, linear cost without the gradient, bounds and layout (:meth:`TubeLayers._structure`)."""
+
+    key: tuple
+    flags: _Flags
+    G: np.ndarray
+    H: np.ndarray
+    f: np.ndarray
+    lb: np.ndarray
+    l: np.ndarray
+    layout: dict
 
 
 def largest_feasible(probe, lo: int, hi: int, start: int | None = None) -> int:

@@ -712,6 +712,9 @@ class RobustKoopmanMPC(KoopmanMPC):
             self._refresh_model()
         elif self.offset_free:
             self._update_steady_state()
+        if self.numeric and self.tube == "conformal":
+            # the robust layer's matrix for the refreshed model and threshold, here rather than in the next act
+            self.tube_layers_.prepare("", self._layer_numbers())
 
     def _reference_trajectory(self, psi) -> tuple[np.ndarray, np.ndarray]:
         """``(Psi (N, T), U (m, T))``: the lifted states and inputs near which the Lipschitz tube's data points are chosen.
