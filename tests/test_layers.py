@@ -61,3 +61,59 @@ def test_pair_certificate_is_the_sum_of_the_two_sides_against_the_width():
     np.testing.assert_array_equal(pair_certificate(widths, None, slope, 5.0 + 1e-6), [[False, False], [True, False]])
     # a sum equal to the width is feasible (the plan may touch both tightened sides)
     assert not pair_certificate(np.array([1.0]), np.array([[1.0]])).any()
+
+
+def _numbers(rng, N, m, T, n_s, incremental=True):
+    from rkmpc_bench.controllers.layers import LayerNumbers
+
+    A = rng.uniform(-0.3, 0.3, (N, N)) + 0.8 * np.eye(N)
+    B = rng.normal(size=(N, m))
+    from rkmpc_bench.koopman import prediction_matrix
+
+    pred = prediction_matrix(A, B, T)
+    Hc = np.eye(m * T) + 0.1 * np.ones((m * T, m * T))
+    return LayerNumbers(pred=pred, free=rng.normal(size=N * (T + 1)), hessian=Hc, gradient=rng.normal(size=m * T),
+                        cost0=1.0, gamma=rng.uniform(0, 0.1, (n_s, T)), W=rng.uniform(0, 0.1, (n_s * T, T)),
+                        gamma_pre=rng.uniform(0, 0.1, (n_s, T)), W_pre=rng.uniform(0, 0.1, (n_s * T, T)),
+                        z_prev=rng.normal(size=N + m) if incremental else None, scale=rng.uniform(0.5, 2.0, N + m))
+
+
+def _same_data(a, b):
+    (da, la), (db, lb) = a, b
+    assert la == lb
+    for name in ("H", "f", "A", "l", "u", "lb", "c0"):
+        np.testing.assert_array_equal(getattr(da, name), getattr(db, name))
+
+
+def test_tube_layers_reuse_the_matrix_only_for_the_same_numbers():
+    """A kept matrix serves the same model and weights; new arrays, or other flags, make it again, as a fresh part would."""
+    from dataclasses import replace
+
+    from rkmpc_bench.controllers.layers import TubeLayers
+    from _helpers_toy import toy_task
+
+    rng = np.random.default_rng(3)
+    task = toy_task()
+    N, m, T, n_s = 2, 1, 5, task.P.shape[0]
+    C = np.eye(N)
+
+    def fresh():
+        return TubeLayers(task, C, m, T, "conformal", tube_penalty=1e4, slack_penalty=1e4)
+
+    kept = fresh()
+    nums = _numbers(rng, N, m, T, n_s)
+    kept.prepare("", nums)
+    for layer in ("", "tube-prefix", "soft-tube", "nominal", "soft"):
+        _same_data(kept.data(layer, nums), fresh().data(layer, nums))
+    # a new step: new free response and gradient with the same model -> the kept matrix, new right side
+    step = replace(nums, free=rng.normal(size=nums.free.shape), gradient=rng.normal(size=nums.gradient.shape),
+                   gamma=rng.uniform(0, 0.1, nums.gamma.shape), z_prev=rng.normal(size=nums.z_prev.shape))
+    assert kept.data("", step)[0].A is kept.data("", nums)[0].A
+    _same_data(kept.data("", step), fresh().data("", step))
+    # a refit (new prediction matrix), new weights, or no previous point (other flags): made again
+    refit = replace(step, pred=_numbers(rng, N, m, T, n_s).pred)
+    weights = replace(step, W=step.W * 2.0)
+    first = replace(step, z_prev=None)
+    for other in (refit, weights, first):
+        _same_data(kept.data("", other), fresh().data("", other))
+    assert kept.data("", first)[1] != kept.data("", step)[1]          # no distance variables without z_prev
