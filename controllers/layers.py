@@ -227,8 +227,24 @@ class TubeLayers:
         N, T = self.C.shape[1], self.horizon
         return np.concatenate([free[:T * N].reshape(T, N), np.zeros((T, self.n_in))], axis=1)
 
-    def _matrix_rows(self, layer: str, nums: LayerNumbers, fl: "_Flags", layout: dict, n: int) -> list:
-        """The matrix blocks of the rows (6d), the state rows and the incremental distances, in order."""
+    def _n_rows(self, layer: str, fl: "_Flags") -> int:
+        """The number of rows :meth:`_matrix_rows` makes."""
+        T, n_s = self.horizon, self.task.P.shape[0]
+        tight = layer in TUBE_LAYERS and (fl.conformal or fl.tube)
+        count = self.task.H.shape[0] * T
+        if n_s:
+            count += n_s * T * (2 if layer == "soft-tube" and tight else 1)
+        if fl.incremental:
+            count += 2 * (self.C.shape[1] + self.n_in) * T
+        return count
+
+    def _matrix_rows(self, layer: str, nums: LayerNumbers, fl: "_Flags", layout: dict, n: int,
+                     out: np.ndarray | None = None) -> list:
+        """The matrix blocks of the rows (6d), the state rows and the incremental distances, in order.
+
+        With ``out`` (zeros, :meth:`_n_rows` by ``n``) the blocks are its
+        consecutive row slices, filled in place: the stacked matrix without a copy.
+        """
         task, C = self.task, self.C
         n_in, T = self.n_in, self.horizon
         N = C.shape[1]
@@ -237,9 +253,12 @@ class TubeLayers:
         n_s = P.shape[0]
         pred = nums.pred
         G_rows = []
+        at = 0
 
         def rows(n_rows):
-            G = np.zeros((n_rows, n))
+            nonlocal at
+            G = np.zeros((n_rows, n)) if out is None else out[at:at + n_rows]
+            at += n_rows
             G_rows.append(G)
             return G
 
@@ -348,12 +367,41 @@ class TubeLayers:
         if hit is not None and hit.flags == fl and all(a is b for a, b in zip(hit.key, key)):
             return hit
         layout, n, nonneg = self._layout(layer, fl)
-        G = np.vstack(self._matrix_rows(layer, nums, fl, layout, n))
+        G = self._from_robust(layer, nums, fl, layout, n)
+        if G is None:
+            G = np.zeros((self._n_rows(layer, fl), n))
+            self._matrix_rows(layer, nums, fl, layout, n, out=G)
         H, f = self._cost(nums, layout, n)
         st = _Structure(key=key, flags=fl, G=G, H=H, f=f, lb=self._lower(n, layout, nonneg),
                         l=np.full(G.shape[0], -np.inf), layout=layout)
         self._structures[layer] = st
         return st
+
+    def _from_robust(self, layer: str, nums: LayerNumbers, fl: "_Flags", layout: dict, n: int):
+        """The matrix of a fallback layer as a copy of the robust layer's kept one, where it is a part of it.
+
+        ``tube-prefix`` differs from ``""`` only in the weights of its state
+        rows (``W_pre`` for ``W``); ``nominal`` is the rows (6d) and the state
+        rows of ``""`` restricted to the inputs. Both hold when the robust
+        matrix was made for the same prediction matrix, scale and Hessian and
+        for the same shape (flags); else ``None`` (made from scratch). The
+        entries are the same numbers a fresh build writes.
+        """
+        robust = self._structures.get("")
+        if robust is None or robust.key[0] is not nums.pred or robust.key[2] is not nums.scale:
+            return None
+        T, n_s = self.horizon, self.task.P.shape[0]
+        r0, nu_ = self.task.H.shape[0] * T, self.n_in * T
+        if layer == "tube-prefix" and robust.flags == _Flags(fl.conformal, fl.tube, fl.incremental, fl.terminal, False) \
+                and not fl.tube and robust.layout == layout:
+            G = robust.G.copy()
+            if fl.incremental and n_s:
+                i, j = layout["s"]
+                G[r0:r0 + n_s * T, i:j] = nums.W_pre
+            return G
+        if layer == "nominal" and n == nu_ and not robust.flags.tube:
+            return robust.G[:r0 + n_s * T, :nu_].copy()
+        return None
 
     def _assemble(self, layer: str, nums: LayerNumbers, fl: "_Flags"):
         """The whole problem of a Lipschitz-tube layer (distance rows, terminal ellipsoid), made at every call."""

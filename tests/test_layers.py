@@ -116,4 +116,9 @@ def test_tube_layers_reuse_the_matrix_only_for_the_same_numbers():
     first = replace(step, z_prev=None)
     for other in (refit, weights, first):
         _same_data(kept.data("", other), fresh().data("", other))
+        for layer in ("tube-prefix", "nominal", "soft-tube", "soft"):   # some derived from the robust layer's matrix
+            _same_data(kept.data(layer, other), fresh().data(layer, other))
+    prefix = replace(refit, W_pre=refit.W_pre * 0.5)                   # a new prefix K: new weights, same model
+    kept.data("", prefix)
+    _same_data(kept.data("tube-prefix", prefix), fresh().data("tube-prefix", prefix))
     assert kept.data("", first)[1] != kept.data("", step)[1]          # no distance variables without z_prev
