@@ -325,6 +325,8 @@ def table(spec: str, root: str | Path = ".") -> str:
     kind, folder, *args = spec.split()   # (for ``bench`` the "folder" is the CSV file)
     if kind not in KINDS:
         raise ValueError(f"table kind: expected one of {list(KINDS)}, got {kind!r}")
+    if kind == "certificates":          # every argument is a folder, all of them from ``root``
+        args = [Path(root) / a for a in args]
     return KINDS[kind](Path(root) / folder, *args)
 
 
