@@ -45,7 +45,8 @@ What differs from RK-MPC as printed (``rkmpc-paper``), and why:
 7. **Always an answer.** When the robust problem is infeasible, the
    problem of the next layer is solved, in the order given by
    ``fallback_layers``, and ``fallback`` names the layer that acted. Each
-   layer is its own problem (emitted from numpy at every step,
+   layer is its own problem (emitted from numpy at every step by the layers
+   part, :class:`~controllers.layers.TubeLayers` through
    :meth:`RobustKoopmanMPC.layer_data`, and built once in CVXPY, sharing the
    ``Parameter`` s, as the reference; a layer holds only the variables and
    constraints it needs: no slack variables pinned to zero, which an
