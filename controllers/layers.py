@@ -268,7 +268,7 @@ class TubeLayers:
             PC = self.const("PC", lambda: P @ C)
             Xu = np.matmul(PC, pred[N:].reshape(T, N, nu_)).reshape(n_s * T, nu_)   # vec_F(X) = Xu u + Xc
             W = None
-            if fl.incremental or (fl.tube and not fl.conformal):
+            if fl.incremental or fl.tube:
                 W = nums.W_pre if fl.prefix else nums.W
             tight = layer in TUBE_LAYERS and (fl.conformal or fl.tube)
             if layer == "soft-tube" and tight:
@@ -410,15 +410,13 @@ class TubeLayers:
         layout, n, nonneg = self._layout(layer, fl)
         G_rows = self._matrix_rows(layer, nums, fl, layout, n)
         h_rows = self._rhs(layer, nums, fl)
-        socs = []
-        if fl.tube:
-            ztr = np.vstack([nums.psi_tr, nums.u_tr]).T               # (T, k)
-            lin, cones = self.distance.numeric_rows(self._Mz(pred), self._cz(free) - ztr, layout, n,
-                                                    const=self.const)
-            for G, h in lin:
-                G_rows.append(G)
-                h_rows.append(h)
-            socs += cones
+        # the distance rows s_j >= ||[S_j - psi_tr_j; u_j - u_tr_j]|| (only Lipschitz-tube layers come here)
+        ztr = np.vstack([nums.psi_tr, nums.u_tr]).T               # (T, k)
+        lin, cones = self.distance.numeric_rows(self._Mz(pred), self._cz(free) - ztr, layout, n, const=self.const)
+        socs = list(cones)
+        for G, h in lin:
+            G_rows.append(G)
+            h_rows.append(h)
         if fl.terminal:
             Ph, psi_st, Wterm = nums.terminal
             vu = Ph @ pred[T * N:(T + 1) * N]                                        # P^(1/2) S_T = vu u + vc
