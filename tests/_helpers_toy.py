@@ -18,17 +18,18 @@ def toy_task() -> Task:
     return Task(P, q, H, g, target=[0.0, 0.0], dt=0.1, state_names=("a", "b"), input_names=("u",))
 
 
-def toy_trajectory(rng, steps: int) -> Trajectory:
-    """A trajectory of uniform random inputs from a uniform random start in ``[-1, 1]^2``."""
+def toy_trajectory(rng, steps: int, step=toy_step) -> Trajectory:
+    """A trajectory of ``step`` under uniform random inputs from a uniform random start in ``[-1, 1]^2``."""
     x = rng.uniform(-1, 1, 2)
     xs, us = [x], []
     for _ in range(steps):
         u = rng.uniform(-1, 1, 1)
-        x = toy_step(x, u)
+        x = step(x, u)
         xs.append(x)
         us.append(u)
     return Trajectory(np.array(xs), np.array(us))
 
 
-def toy_dataset(rng, n_traj: int = 5, steps: int = 6) -> Dataset:
-    return Dataset(tuple(toy_trajectory(rng, steps) for _ in range(n_traj)), toy_task())
+def toy_dataset(rng, n_traj: int = 5, steps: int = 6, step=toy_step, task: Task | None = None) -> Dataset:
+    """``n_traj`` trajectories of :func:`toy_trajectory` with the task ``task`` (default :func:`toy_task`)."""
+    return Dataset(tuple(toy_trajectory(rng, steps, step) for _ in range(n_traj)), task or toy_task())

@@ -12,9 +12,10 @@ from hypothesis import strategies as st
 import rkmpc_bench  # noqa: F401
 from rkmpc_bench.controllers.rkmpc import RobustKoopmanMPC
 from rkmpc_bench.controllers.tube import one_step_covered, tube_backoffs, tube_matrices
-from rkmpc_bench.data import Dataset, Trajectory, collect
+from rkmpc_bench.data import Trajectory, collect
 from rkmpc_bench.koopman import KoopmanModel, select_ridge, steady_state
 from rkmpc_bench import Task, box_polytope
+from _helpers_toy import toy_dataset
 
 A0 = np.array([[1.0, 0.1], [-0.1, 0.97]])
 B0 = np.array([[0.0], [0.1]])
@@ -29,17 +30,7 @@ def _system_dataset(rng, n_traj=6, steps=8):
     P, q = box_polytope([-5, -5], [5, 5])
     H, g = box_polytope([-1], [1])
     task = Task(P, q, H, g, target=[0.5, 0.0], dt=0.1, state_names=("a", "b"), input_names=("u",))
-    trajs = []
-    for _ in range(n_traj):
-        x = rng.uniform(-1, 1, 2)
-        xs, us = [x], []
-        for _ in range(steps):
-            u = rng.uniform(-1, 1, 1)
-            x = f_true(x, u)
-            xs.append(x)
-            us.append(u)
-        trajs.append(Trajectory(np.array(xs), np.array(us)))
-    return Dataset(tuple(trajs), task)
+    return toy_dataset(rng, n_traj, steps, step=f_true, task=task)
 
 
 def _valid_L(model):
