@@ -16,5 +16,5 @@ scenarios:
 controllers:
   - {name: rkmpc, label: rkmpc-lipschitz, params: {tube: lipschitz}}
   - {name: rkmpc-qp, label: rkmpc-qp-linf-osqp}
-  - {name: rkmpc-qp, label: rkmpc-qp-linf-daqp, params: {solver: DAQP, solver_options: {}}}
-  - {name: rkmpc-qp, label: rkmpc-qp-l1-daqp, params: {solver: DAQP, solver_options: {}, norm: l1}}
+  - {name: rkmpc-qp, label: rkmpc-qp-linf-daqp, params: {solver: DAQP}}
+  - {name: rkmpc-qp, label: rkmpc-qp-l1-daqp, params: {solver: DAQP, norm: l1}}

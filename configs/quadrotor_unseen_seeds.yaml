@@ -19,8 +19,7 @@ controller_defaults:
   R: 0.1
   relative: [x, y, z]
   ridge: auto
-  solver: CLARABEL
-  solver_options: {max_iter: 50}
+  solver: {name: CLARABEL, options: {max_iter: 50}}
 scenarios:
   - name: waypoint
     initial_state: [0.0, 0.0, 60.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]

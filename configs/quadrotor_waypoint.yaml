@@ -78,8 +78,8 @@ scenarios:
     initial_state: [0.0, 0.0, 60.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
     target: [5.0, 5.0, 70.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
 controllers:
-  - {name: nominal-kmpc, params: {ridge: 0.0, history: zeros, solver: ECOS, solver_options: {max_iters: 50}}}
-  - {name: rkmpc-paper, params: {ridge: 0.0, history: zeros, solver: ECOS, solver_options: {max_iters: 50}}}
-  - {name: rkmpc, params: {relative: [x, y, z], solver_options: {max_iter: 50}}}
-  - {name: rkmpc, label: rkmpc-lipschitz, params: {relative: [x, y, z], tube: lipschitz, solver_options: {max_iter: 50}}}
+  - {name: nominal-kmpc, params: {ridge: 0.0, history: zeros, solver: {name: ECOS, options: {max_iters: 50}}}}
+  - {name: rkmpc-paper, params: {ridge: 0.0, history: zeros, solver: {name: ECOS, options: {max_iters: 50}}}}
+  - {name: rkmpc, params: {relative: [x, y, z], solver: {options: {max_iter: 50}}}}
+  - {name: rkmpc, label: rkmpc-lipschitz, params: {relative: [x, y, z], tube: lipschitz, solver: {options: {max_iter: 50}}}}
   - {name: pid-hover}

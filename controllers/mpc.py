@@ -46,6 +46,7 @@ __all__ = [
     "TrackingProblem",
     "build_tracking_problem",
     "solve_problem",
+    "cvxpy_solve_args",
     "canonicalise",
     "max_constraint_residual",
     "assign",
@@ -178,6 +179,19 @@ def solve_problem(problem: cp.Problem, solver: str, options: dict) -> tuple[str,
     return status, float(t) if t is not None else float("nan")
 
 
+def cvxpy_solve_args(settings: SolverSettings) -> tuple[str, dict]:
+    """``(solver, options)`` for ``problem.solve`` from one solver's settings (``formulation: cvxpy``).
+
+    OSQP gets ``warm_start`` from the settings (CVXPY's own OSQP warm start,
+    on by default as in CVXPY) unless the options set it; ``reuse`` belongs
+    to the numeric layer's Clarabel and means nothing to CVXPY.
+    """
+    options = dict(settings.options)
+    if settings.name == "OSQP":
+        options.setdefault("warm_start", settings.warm_start)
+    return settings.name, options
+
+
 def canonicalise(problem: cp.Problem, solver: str) -> None:
     """Let CVXPY canonicalise a DPP problem for ``solver`` now (public ``get_problem_data``, which caches the chain).
 
@@ -287,13 +301,15 @@ class KoopmanMPC(Controller):
         Planning horizon ``T`` (paper: 10 for Duffing).
     Q, R : float, sequence or matrix
         Weights of the quadratic cost ``J`` of (4a): scalar (times identity), diagonal or full.
-    solver : str
-        Solver name (default ECOS, as in the paper). With ``formulation:
-        numeric`` one of :data:`controllers.solvers.SOLVERS` (DAQP, OSQP,
-        CLARABEL, ECOS); with ``formulation: cvxpy`` any installed CVXPY solver.
-    solver_options : dict, optional
-        The solver's own settings (:class:`~controllers.solvers.SolverSettings`;
-        with ``formulation: cvxpy`` passed to ``problem.solve``).
+    solver : str, mapping or :class:`~controllers.solvers.SolverSettings`
+        The solver and its settings, in one object (default ECOS, as in the
+        paper): a name, or ``{name: ..., options: {...}, warm_start: ...,
+        reuse: ...}`` (:meth:`SolverSettings.parse
+        <controllers.solvers.SolverSettings.parse>`; without ``name``, the
+        default solver). With ``formulation: numeric`` one of
+        :data:`controllers.solvers.SOLVERS` (DAQP, OSQP, CLARABEL, ECOS); with
+        ``formulation: cvxpy`` any installed CVXPY solver, its ``options``
+        passed to ``problem.solve``. Kept as the attribute ``solver``.
     formulation : {"numeric", "cvxpy"}
         ``"numeric"`` (default): the condensed problem data from numpy, solved
         through the solver's own API; ``"cvxpy"``: the CVXPY problem built once
@@ -310,8 +326,8 @@ class KoopmanMPC(Controller):
     formulations: tuple = FORMULATIONS
 
     def __init__(self, *, d_x: int = 3, d_u: int = 3, ridge: float = 0.0, history: str = "repeat",
-                 horizon: int = 10, Q=1.0, R=0.01, solver: str = "ECOS", solver_options: dict | None = None,
-                 relative: list | tuple = (), formulation: str | None = None):
+                 horizon: int = 10, Q=1.0, R=0.01, solver="ECOS", relative: list | tuple = (),
+                 formulation: str | None = None):
         super().__init__()
         formulation = type(self).formulations[0] if formulation is None else formulation
         if formulation not in type(self).formulations:
@@ -327,19 +343,27 @@ class KoopmanMPC(Controller):
             raise ValueError(f"ridge: expected a nonnegative number or 'auto', got {ridge!r}")
         if history not in ("repeat", "zeros"):
             raise ValueError(f"history: expected 'repeat' or 'zeros', got {history!r}")
-        solver = str(solver).upper()
-        if solver not in cp.installed_solvers():
-            raise ValueError(f"solver: {solver!r} is not installed; installed: {cp.installed_solvers()}")
-        if self.numeric and solver not in SOLVERS:
-            raise ValueError(f"solver: {solver!r} has no numeric path (formulation: {formulation}); expected one of "
-                             f"{list(SOLVERS)}, or formulation: cvxpy for any CVXPY solver")
+        self.solver = self._checked_solver(solver, "solver", "ECOS")
         self.d_x, self.d_u, self.history = int(d_x), int(d_u), history
         self.ridge = ridge if ridge == "auto" else float(ridge)
         self.horizon, self.Q, self.R = int(horizon), Q, R
-        self.solver, self.solver_options = solver, dict(solver_options or {})
         if isinstance(relative, str) or not all(isinstance(r, (str, int, np.integer)) for r in relative):
             raise ValueError(f"relative: expected a list of state names or indices, got {relative!r}")
         self.relative = tuple(relative)
+
+    def _checked_solver(self, value, where: str, default: str) -> SolverSettings:
+        """``value`` as :class:`~controllers.solvers.SolverSettings`, for a solver this formulation can use.
+
+        A name not installed in CVXPY, or without a numeric path with
+        ``formulation: numeric``, raises ``ValueError`` naming ``where``.
+        """
+        settings = SolverSettings.parse(value, where, default)
+        if settings.name not in cp.installed_solvers():
+            raise ValueError(f"{where}: {settings.name!r} is not installed; installed: {cp.installed_solvers()}")
+        if self.numeric and settings.name not in SOLVERS:
+            raise ValueError(f"{where}: {settings.name!r} has no numeric path (formulation: {self.formulation}); "
+                             f"expected one of {list(SOLVERS)}, or formulation: cvxpy for any CVXPY solver")
+        return settings
 
     # ------------------------------------------------------------------ fit
     def validate(self, task) -> None:
@@ -390,7 +414,7 @@ class KoopmanMPC(Controller):
         self._build(task)
         if not self.numeric:
             for problem in self._problems():
-                canonicalise(problem, self._solver_for(problem)[0])   # now, not in the first step
+                canonicalise(problem, self._solver_for(problem).name)   # now, not in the first step
 
 
     @property
@@ -410,9 +434,9 @@ class KoopmanMPC(Controller):
                 out.append(val.problem)
         return out
 
-    def _solver_for(self, problem: cp.Problem) -> tuple[str, dict]:
-        """``(solver, options)`` that solve ``problem`` (subclasses may pick per problem)."""
-        return self.solver, self.solver_options
+    def _solver_for(self, problem: cp.Problem) -> SolverSettings:
+        """The settings of the solver that solves ``problem`` (subclasses may pick per problem)."""
+        return self.solver
 
     #: Called after every solve when set (``rkmpc-bench bench`` records the solves through it):
     #: ``on_solve(problem, settings, result, wall_s)``. On the numeric layer ``problem`` is the problem
@@ -425,7 +449,7 @@ class KoopmanMPC(Controller):
 
     def _solve_problem(self, problem: cp.Problem) -> tuple[str, float]:
         """:func:`solve_problem` with this controller's solver and options for ``problem``."""
-        solver, options = self._solver_for(problem)
+        solver, options = cvxpy_solve_args(self._solver_for(problem))
         if self.on_solve is None:
             return solve_problem(problem, solver, options)
         t0 = time.perf_counter()

@@ -7,7 +7,7 @@ from rkmpc_bench.koopman import prediction_matrix
 
 from .base import StepStats
 from .mpc import KoopmanMPC, assign, build_tracking_problem, condensed_tracking, matrix_sqrt
-from .solvers import QPData, SolverSettings
+from .solvers import QPData
 
 __all__ = ["NominalKoopmanMPC"]
 
@@ -55,7 +55,6 @@ class NominalKoopmanMPC(KoopmanMPC):
         self._PCx = np.kron(np.eye(T), task.P) @ self._Cx
         self._upper0 = np.concatenate([np.tile(task.g, T), np.tile(task.q, T)])
         self._n_in = task.H.shape[0] * T
-        self._settings = SolverSettings(self.solver, self.solver_options)
 
     def qp_data(self, psi) -> QPData:
         """Problem (7) condensed at the lifted state ``psi``: ``min 1/2 u'Hu + f'u + c0  s.t.  A u <= b``.
@@ -80,7 +79,7 @@ class NominalKoopmanMPC(KoopmanMPC):
     def _solve(self, psi):
         if self.numeric:
             assign(self.problem_.psi0, psi)   # the reference problem holds the step's data too (tests, bench)
-            res = self._solve_numeric("", self.qp_data(psi), self._settings)
+            res = self._solve_numeric("", self.qp_data(psi), self.solver)
             if not self.solved(res.status):
                 return None, StepStats(res.solver_time_s, res.status)
             U = res.x.reshape((-1, self.horizon), order="F")

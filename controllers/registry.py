@@ -13,7 +13,7 @@ import inspect
 
 from .base import Controller
 
-__all__ = ["CONTROLLERS", "resolve_controller", "make_controller", "accepted_parameters"]
+__all__ = ["CONTROLLERS", "LEGACY_SOLVER_OPTIONS", "resolve_controller", "make_controller", "accepted_parameters"]
 
 CONTROLLERS: dict[str, str] = {
     "nominal-kmpc": "rkmpc_bench.controllers.nominal:NominalKoopmanMPC",
@@ -47,8 +47,18 @@ def resolve_controller(name: str) -> type:
     return cls
 
 
-def accepted_parameters(cls: type) -> list[str]:
-    """Keyword parameters a controller class accepts, following ``**kwargs`` up its bases."""
+#: Parameters of configs written before a controller's solver and its settings became one object
+#: (:class:`~controllers.solvers.SolverSettings`; the ``config.yaml`` of the committed results folders hold
+#: them): ``solver_options: X`` is read as ``solver: {name: <the solver given>, options: X}`` (the
+#: controller's default solver when none is given), ``qp_solver_options`` likewise for ``qp_solver``.
+LEGACY_SOLVER_OPTIONS = {"solver_options": "solver", "qp_solver_options": "qp_solver"}
+
+
+def accepted_parameters(cls: type, legacy: bool = False) -> list[str]:
+    """Keyword parameters a controller class accepts, following ``**kwargs`` up its bases.
+
+    ``legacy``: also the :data:`LEGACY_SOLVER_OPTIONS` keys that the class's parameters stand in for.
+    """
     names: list[str] = []
     for klass in cls.__mro__:
         init = klass.__dict__.get("__init__")
@@ -59,7 +69,30 @@ def accepted_parameters(cls: type) -> list[str]:
                   and p.name != "self" and p.name not in names]
         if not any(p.kind is p.VAR_KEYWORD for p in params):
             break
+    if legacy:
+        names += [old for old, new in LEGACY_SOLVER_OPTIONS.items() if new in names and old not in names]
     return names
+
+
+def _merge_legacy_solver_options(params: dict, allowed: list[str], name: str) -> dict:
+    """``params`` with each :data:`LEGACY_SOLVER_OPTIONS` key folded into the solver settings it belongs to."""
+    out = dict(params)
+    for old, new in LEGACY_SOLVER_OPTIONS.items():
+        if old not in out or old in allowed:
+            continue
+        options = out.pop(old)
+        if new not in out:
+            out[new] = {"options": options}          # the controller's default solver, with these options
+        elif out[new] is None:
+            pass                                     # no such solver: its options never applied
+        elif isinstance(out[new], str):
+            out[new] = {"name": out[new], "options": options}
+        elif isinstance(out[new], dict) and "options" not in out[new]:
+            out[new] = {**out[new], "options": options}
+        else:
+            raise ValueError(f"controller {name!r}: {old} and {new} both give the solver's options; "
+                             f"give them once, as {new}: {{name: ..., options: {{...}}}}")
+    return out
 
 
 def make_controller(name: str, params: dict | None = None, defaults: dict | None = None) -> Controller:
@@ -70,10 +103,11 @@ def make_controller(name: str, params: dict | None = None, defaults: dict | None
     """
     cls = resolve_controller(name)
     allowed = accepted_parameters(cls)
+    readable = accepted_parameters(cls, legacy=True)
     params = dict(params or {})
     for key in params:
-        if key not in allowed:
+        if key not in readable:
             raise ValueError(f"controller {name!r}: unknown parameter {key!r}; allowed: {allowed}")
-    merged = {k: v for k, v in (defaults or {}).items() if k in allowed}
+    merged = {k: v for k, v in (defaults or {}).items() if k in readable}
     merged.update(params)
-    return cls(**merged)
+    return cls(**_merge_legacy_solver_options(merged, allowed, name))

@@ -169,7 +169,7 @@ from .base import StepStats
 from .distance import DISTANCES
 from .mpc import KoopmanMPC, assign, matrix_sqrt
 from .layers import LayerNumbers, TubeLayers, largest_feasible, pair_certificate
-from .solvers import SOLVERS, QPData, SolverSettings
+from .solvers import QPData, SolverSettings
 from .conformal import CONFORMAL_SHAPES, CalibratedTube, heldout_records, prediction_skill, scaled_distance
 from .tube import LIPSCHITZ, LipschitzTube, opposite_row_pairs
 
@@ -246,13 +246,16 @@ class RobustKoopmanMPC(KoopmanMPC):
     online_ridge : {"adaptive", "fixed"}
         With ``online="refit"``: re-apply the ridge rule to every refit
         (``"adaptive"``, the ridge only grows) or keep the offline ridge.
-    qp_solver : str or None
-        Solver of the layers whose problem is a QP (no second-order cone: the
-        ``nominal`` and ``soft`` layers), default ``"DAQP"`` (a dense
-        dual active-set solver, 15-120x faster than Clarabel on those layers
-        here, same optima to solver tolerance); ``None``: ``solver`` for every layer.
-    qp_solver_options : dict, optional
-        Options of ``qp_solver``.
+    solver : str, mapping or :class:`~controllers.solvers.SolverSettings`
+        As for :class:`~rkmpc_bench.controllers.mpc.KoopmanMPC`; default
+        ``"CLARABEL"``, the solver of the layers with a second-order cone.
+    qp_solver : str, mapping, :class:`~controllers.solvers.SolverSettings` or None
+        Solver (and its settings, as ``solver``) of the layers whose problem
+        is a QP (no second-order cone: the ``nominal`` and ``soft`` layers),
+        default ``"DAQP"`` (a dense dual active-set solver, 15-120x faster
+        than Clarabel on those layers here, same optima to solver tolerance;
+        ``eta_prox`` 1e-10 unless its options say otherwise); ``None`` or the
+        same name as ``solver``: ``solver`` for every layer.
     formulation : {"numeric", "cvxpy", "sparse", "condensed"}
         ``"numeric"`` (default) emits each layer's condensed problem from numpy
         (:meth:`layer_data`; the surrogate states eliminated, ``vec(S) = free +
@@ -289,17 +292,17 @@ class RobustKoopmanMPC(KoopmanMPC):
     formulations = FORMULATIONS
 
     def __init__(self, *, d_x: int = 3, d_u: int = 3, ridge="auto", history: str = "repeat", horizon: int = 10,
-                 Q=1.0, R=0.01, solver: str = "CLARABEL", solver_options: dict | None = None,
+                 Q=1.0, R=0.01, solver="CLARABEL",
                  lipschitz: str | None = None, lipschitz_factor: float | None = None, online: str = "refit",
                  offset_free: bool = True, terminal: str = "none", slack_penalty: float = 1e4,
                  online_ridge: str = "adaptive", tube_penalty: float | None = None, online_lipschitz: bool | None = None,
                  fallback_layers=None, relative=(),
-                 formulation: str | None = None, qp_solver: str | None = "DAQP",
-                 qp_solver_options: dict | None = None, tube: str = "conformal", alpha: float = 0.05,
+                 formulation: str | None = None, qp_solver="DAQP", tube: str = "conformal", alpha: float = 0.05,
                  aci_gamma: float = 0.005, untrusted: str = "auto", conformal_shape: str = "incremental",
                  conformal_floor: float = 0.1, safe_default: str = "auto"):
         super().__init__(d_x=d_x, d_u=d_u, ridge=ridge, history=history, horizon=horizon, Q=Q, R=R,
-                         solver=solver, solver_options=solver_options, relative=relative, formulation=formulation)
+                         solver=SolverSettings.parse(solver, "solver", "CLARABEL"),   # a mapping without name: ours
+                         relative=relative, formulation=formulation)
         # the Lipschitz tube's own parameters do nothing with the calibrated tube: refuse them there, not ignore them
         lipschitz_only = {k: v for k, v in (("lipschitz", lipschitz), ("lipschitz_factor", lipschitz_factor),
                                             ("online_lipschitz", online_lipschitz)) if v is not None}
@@ -335,18 +338,13 @@ class RobustKoopmanMPC(KoopmanMPC):
             raise ValueError(f"fallback_layers: expected distinct names from {list(FALLBACK_LAYERS[1:])}, got {fallback_layers!r}")
         self.fallback_layers = layers
         if qp_solver is not None:
-            qp_solver = str(qp_solver).upper()
-            if qp_solver not in cp.installed_solvers():
-                raise ValueError(f"qp_solver: {qp_solver!r} is not installed; installed: {cp.installed_solvers()}")
-            if self.numeric and qp_solver not in SOLVERS:
-                raise ValueError(f"qp_solver: {qp_solver!r} has no numeric path (formulation: {self.formulation}); "
-                                 f"expected one of {list(SOLVERS)}, or formulation: cvxpy for any CVXPY solver")
+            qp_solver = self._checked_solver(qp_solver, "qp_solver", "DAQP")
+            if qp_solver.name == "DAQP":
+                # DAQP regularises the singular Hessians of these layers (distances and slacks carry no quadratic
+                # cost) by proximal iterations; its automatic stopping tolerance left plans 1e-5 from Clarabel's
+                # on Duffing (measured), 1e-10 brings them within 1e-7 at no measurable cost
+                qp_solver = qp_solver.with_default_options({"eta_prox": 1e-10})
         self.qp_solver = qp_solver
-        # DAQP regularises the singular Hessians of these layers (distances and slacks carry no quadratic cost)
-        # by proximal iterations; its automatic stopping tolerance left plans 1e-5 from Clarabel's on Duffing
-        # (measured), 1e-10 brings them within 1e-7 at no measurable cost
-        defaults = {"eta_prox": 1e-10} if qp_solver == "DAQP" else {}
-        self.qp_solver_options = {**defaults, **dict(qp_solver_options or {})}
         if tube not in TUBES:
             raise ValueError(f"tube: expected one of {list(TUBES)}, got {tube!r}")
         if not (isinstance(alpha, (int, float)) and not isinstance(alpha, bool) and 0 < alpha < 1):
@@ -463,7 +461,6 @@ class RobustKoopmanMPC(KoopmanMPC):
         built = ("",) + self.fallback_layers + (("nominal",) if prefix and "nominal" not in self.fallback_layers else ())
         self.layers_ = {layer: self._layer_problem(layer, task) for layer in built}
         self._solver_cache = {}
-        self._settings_cache = {}
         self._pairs = opposite_row_pairs(task.P, task.q)
         robust = self.layers_[""]
         self.problem_ = robust.problem            # the robust problem (18) as corrected here
@@ -476,8 +473,7 @@ class RobustKoopmanMPC(KoopmanMPC):
         """``qp_solver`` for the layers that are QPs (no cone), ``solver`` for the others."""
         key = id(problem)   # the layers' problems live as long as the cache (both rebuilt by _build)
         if key not in self._solver_cache:   # is_qp walks the expression tree: once per problem
-            qp = self.qp_solver is not None and self.qp_solver != self.solver and problem.is_qp()
-            self._solver_cache[key] = (self.qp_solver, self.qp_solver_options) if qp else (self.solver, self.solver_options)
+            self._solver_cache[key] = self._layer_settings(problem.is_qp())
         return self._solver_cache[key]
 
     def _surrogate(self, U) -> tuple:
@@ -1137,18 +1133,10 @@ class RobustKoopmanMPC(KoopmanMPC):
         return self.formulation in ("numeric", "condensed")
 
     def _layer_settings(self, qp: bool) -> SolverSettings:
-        """``qp_solver`` for a layer whose problem is a QP, ``solver`` otherwise (as :meth:`_solver_for`)."""
-        key = ("qp" if qp and self.qp_solver is not None and self.qp_solver != self.solver else "cone")
-        cache = self._settings_cache
-        if key not in cache:
-            name, options = ((self.qp_solver, self.qp_solver_options) if key == "qp"
-                             else (self.solver, self.solver_options))
-            cache[key] = SolverSettings(name, options, warm_start=self._solver_warm_start())
-        return cache[key]
-
-    def _solver_warm_start(self) -> bool:
-        """Whether OSQP starts from its last solution (``rkmpc-qp`` decides per its ``warm_start``)."""
-        return True
+        """``qp_solver`` for a layer whose problem is a QP, ``solver`` otherwise (``qp_solver`` None or the same name)."""
+        if qp and self.qp_solver is not None and self.qp_solver.name != self.solver.name:
+            return self.qp_solver
+        return self.solver
 
     def reference_problem(self, key: str):
         """The CVXPY problem of layer ``key`` (condensed with ``formulation: numeric``)."""

@@ -86,8 +86,8 @@ called natively) is the fastest here: 1.1 ms per Duffing step against 2.3
 with OSQP, 0.2 ms of it in the solver (README, solve times); it needs no
 budget, an active-set method settles infeasibility in tens of iterations.
 
-Iteration budget: ``solver_options`` default to ``{"max_iter": 500}`` for
-OSQP (a user's options override it). A layer stopped by the budget
+Iteration budget: OSQP's options default to ``{"max_iter": 500}``
+(``solver: {name: OSQP, options: {...}}`` overrides it). A layer stopped by the budget
 (status ``user_limit``) counts as unsolved, like an infeasible one, and the
 next layer answers, so a step never waits for OSQP's infeasibility detection.
 
@@ -111,11 +111,13 @@ iterations and seeds 0-19 for the closed loop, both cases; OSQP 1.1.3):
 """
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
-from .mpc import solve_problem
 from .distance import norm_factor
 from .rkmpc import RobustKoopmanMPC
+from .solvers import SolverSettings
 
 __all__ = ["QPRobustKoopmanMPC", "norm_factor"]
 
@@ -134,12 +136,12 @@ class QPRobustKoopmanMPC(RobustKoopmanMPC):
     norm : {"linf", "l1"}
         Bound ``s_j >= sqrt(k) ||d_j||_inf`` (default) or ``s_j >= ||d_j||_1`` (both imply ``s_j >= ||d_j||_2``).
     warm_start : {"shifted", "previous", "none"}
-        How OSQP is started each step (module docstring).
-    solver : str
-        Default ``"OSQP"``.
-    solver_options : dict, optional
-        For OSQP merged over :data:`OSQP_BUDGET` (``max_iter`` 500).
-    qp_solver : str or None
+        How OSQP is started each step (module docstring); ``"none"`` sets the
+        solver settings' ``warm_start`` to false (settings with ``warm_start:
+        false`` and another strategy are an error).
+    solver : str, mapping or :class:`~controllers.solvers.SolverSettings`
+        Default ``"OSQP"``, its options over :data:`OSQP_BUDGET` (``max_iter`` 500).
+    qp_solver : str, mapping, :class:`~controllers.solvers.SolverSettings` or None
         Default ``None``: every layer is a QP, solved by ``solver``.
     tube : {"lipschitz", "conformal"}
         Default ``"lipschitz"``: the Lipschitz tube with the polyhedral distance bound is this variant.
@@ -147,18 +149,23 @@ class QPRobustKoopmanMPC(RobustKoopmanMPC):
 
     name = "rkmpc-qp"
 
-    def __init__(self, *, norm: str = "linf", warm_start: str = "shifted", solver: str = "OSQP",
-                 solver_options: dict | None = None, qp_solver: str | None = None, tube: str = "lipschitz",
-                 **rkmpc_params):
-        if str(solver).upper() == "OSQP":
-            solver_options = {**OSQP_BUDGET, **(solver_options or {})}
-        # every layer is a QP here (qp_solver None: ``solver`` solves them all); the Lipschitz tube in the
-        # linf/l1 distance is what this variant is. Keywords only: the others are those of RobustKoopmanMPC
-        super().__init__(solver=solver, solver_options=solver_options, qp_solver=qp_solver, tube=tube, **rkmpc_params)
+    def __init__(self, *, norm: str = "linf", warm_start: str = "shifted", solver="OSQP",
+                 qp_solver=None, tube: str = "lipschitz", **rkmpc_params):
         if norm not in NORMS:
             raise ValueError(f"norm: expected one of {list(NORMS)}, got {norm!r}")
         if warm_start not in WARM_STARTS:
             raise ValueError(f"warm_start: expected one of {list(WARM_STARTS)}, got {warm_start!r}")
+        settings = SolverSettings.parse(solver, "solver", "OSQP")
+        if settings.name == "OSQP":
+            settings = settings.with_default_options(OSQP_BUDGET)
+        if warm_start == "none":
+            settings = replace(settings, warm_start=False)
+        elif not settings.warm_start:
+            raise ValueError(f"solver.warm_start: false contradicts warm_start {warm_start!r} (OSQP started from "
+                             f"the {warm_start} plan); give warm_start: none to start from zero")
+        # every layer is a QP here (qp_solver None: ``solver`` solves them all); the Lipschitz tube in the
+        # linf/l1 distance is what this variant is. Keywords only: the others are those of RobustKoopmanMPC
+        super().__init__(solver=settings, qp_solver=qp_solver, tube=tube, **rkmpc_params)
         self.norm, self.warm_start = norm, warm_start
 
     # ---------------------------------------------------------------- build
@@ -166,29 +173,19 @@ class QPRobustKoopmanMPC(RobustKoopmanMPC):
         super()._build(task)                       # the layers of rkmpc, with the bounds below
         self._numeric_last = {}                    # per layer: (x, layout) of its last optimal numeric solve
         for lp in self.layers_.values():
-            if self.solver == "OSQP" and not lp.problem.is_qp():
+            if self.solver.name == "OSQP" and not lp.problem.is_qp():
                 raise RuntimeError(f"rkmpc-qp: the problem of layer {lp.layer!r} is not a QP")
 
     def _distance_norm(self) -> str:
         return self.norm           # the polyhedral distance part (controllers.distance): every layer a QP
 
     # ---------------------------------------------------------------- online
-    def _solver_warm_start(self) -> bool:
-        return self.warm_start != "none"
-
-    def _solve_problem(self, problem):
-        """CVXPY's path: its own OSQP warm start (the previous solution) unless ``warm_start: none``."""
-        solver, options = self._solver_for(problem)
-        if solver == "OSQP":
-            options = {**options, "warm_start": self.warm_start != "none"}
-        return solve_problem(problem, solver, options)
-
     def _before_solve(self, lp, psi) -> None:
         """Numeric path with OSQP: the warm start of ``warm_start`` (module docstring)."""
         if not self.numeric:
             return
         solver = self._numeric_solvers.get(lp.layer)
-        if solver is None or solver.settings.solver != "OSQP" or solver.shape is None:
+        if solver is None or solver.settings.name != "OSQP" or solver.shape is None:
             return   # the first solve of a layer starts from zero
         last = self._numeric_last
         if self.warm_start == "none":

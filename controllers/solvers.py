@@ -67,7 +67,8 @@ solver exception is status ``solver_error``; :meth:`Solver.solve` never raises.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import scipy.sparse as sp
@@ -197,14 +198,35 @@ def max_residual(data, x) -> float:
     return worst
 
 
+def _checked_settings(name, options, warm_start, reuse, where: str) -> dict:
+    """The fields of a :class:`SolverSettings`, normalised; a bad one raises ``ValueError`` naming ``where``."""
+    if not isinstance(name, str) or not name.strip():
+        raise ValueError(f"{where}: expected a solver name, got {name!r}")
+    if options is not None and not isinstance(options, Mapping):
+        raise ValueError(f"{where}.options: expected a mapping of the solver's own settings, got {options!r}")
+    for key, value in (("warm_start", warm_start), ("reuse", reuse)):
+        if not isinstance(value, (bool, np.bool_)):
+            raise ValueError(f"{where}.{key}: expected true or false, got {value!r}")
+    return {"name": name.strip().upper(), "options": dict(options or {}), "warm_start": bool(warm_start),
+            "reuse": bool(reuse)}
+
+
 @dataclass(frozen=True)
 class SolverSettings:
-    """Everything that configures a solver of the numeric layer, in one place.
+    """Everything that configures a solver, in one place: a controller's ``solver`` (and ``qp_solver``).
+
+    A controller takes one of these for each solver it uses, or what
+    :meth:`parse` reads as one: a solver name (``"CLARABEL"``), or a mapping
+    with the fields below (``{name: CLARABEL, options: {max_iter: 50}}``; a
+    mapping without ``name`` keeps the controller's default solver). The
+    numeric layer (:func:`make_solver`) takes the names of :data:`SOLVERS`;
+    a controller with ``formulation: cvxpy`` any installed CVXPY solver,
+    the ``options`` then going to ``problem.solve``.
 
     Parameters
     ----------
-    solver : str
-        One of :data:`SOLVERS` (case-insensitive).
+    name : str
+        The solver (case-insensitive, kept upper-case).
     options : dict
         The solver's own settings, by its own names (DAQP: ``eps_prox``,
         ``eta_prox``, ``iter_limit``, ...; OSQP: ``eps_abs``, ``max_iter``, ...
@@ -218,17 +240,48 @@ class SolverSettings:
         on what its time then includes); default ``False``.
     """
 
-    solver: str = "DAQP"
+    name: str = "DAQP"
     options: dict = field(default_factory=dict)
     warm_start: bool = True
     reuse: bool = False
 
+    #: The keys of the mapping form (:meth:`parse`).
+    FIELDS = ("name", "options", "warm_start", "reuse")
+
     def __post_init__(self):
-        name = str(self.solver).upper()
-        if name not in SOLVERS:
-            raise ValueError(f"solver: expected one of {list(SOLVERS)} for the numeric formulation, got {self.solver!r}")
-        object.__setattr__(self, "solver", name)
-        object.__setattr__(self, "options", dict(self.options or {}))
+        for key, value in _checked_settings(self.name, self.options, self.warm_start, self.reuse, "solver").items():
+            object.__setattr__(self, key, value)
+
+    @classmethod
+    def parse(cls, value, where: str = "solver", default: str | None = None) -> "SolverSettings":
+        """The settings that ``value`` stands for; a bad one raises ``ValueError`` naming ``where``.
+
+        ``value`` is a :class:`SolverSettings` (kept), a solver name, or a
+        mapping with keys from :attr:`FIELDS`; ``default`` is the name a
+        mapping without ``name`` gets (the controller's default solver).
+        """
+        if isinstance(value, cls):
+            return value
+        if isinstance(value, str):
+            spec = {"name": value}
+        elif isinstance(value, Mapping):
+            spec = dict(value)
+            unknown = [k for k in spec if k not in cls.FIELDS]
+            if unknown:
+                raise ValueError(f"{where}: unknown key {unknown[0]!r}; expected keys from {list(cls.FIELDS)}")
+            if "name" not in spec:
+                if default is None:
+                    raise ValueError(f"{where}: the mapping names no solver (key 'name'), got {value!r}")
+                spec["name"] = default
+        else:
+            raise ValueError(f"{where}: expected a solver name or a mapping with keys from {list(cls.FIELDS)}, "
+                             f"got {value!r}")
+        full = {"options": None, "warm_start": True, "reuse": False, **spec}
+        return cls(**_checked_settings(full["name"], full["options"], full["warm_start"], full["reuse"], where))
+
+    def with_default_options(self, defaults: Mapping) -> "SolverSettings":
+        """These settings with ``defaults`` under their own options (a given option wins)."""
+        return replace(self, options={**dict(defaults), **self.options})
 
 
 @dataclass
@@ -435,7 +488,7 @@ class ClarabelSolver(Solver):
         st.verbose = False
         for key, val in settings.options.items():
             if not hasattr(st, key):
-                raise ValueError(f"solver_options: Clarabel has no setting {key!r}")
+                raise ValueError(f"solver.options: Clarabel has no setting {key!r}")
             setattr(st, key, val)
         self._st = st
         self._solver = None
@@ -565,4 +618,6 @@ _CLASSES = {"DAQP": DAQPSolver, "OSQP": OSQPSolver, "CLARABEL": ClarabelSolver, 
 
 def make_solver(settings: SolverSettings) -> Solver:
     """A new solver (with its own state: OSQP's and a reused Clarabel's object) for ``settings``."""
-    return _CLASSES[settings.solver](settings)
+    if settings.name not in _CLASSES:
+        raise ValueError(f"solver: expected one of {list(SOLVERS)} for the numeric formulation, got {settings.name!r}")
+    return _CLASSES[settings.name](settings)

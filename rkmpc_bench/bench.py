@@ -89,9 +89,9 @@ GOALS = {
 #: (a dense active-set QP solver) beside the config's ECOS, and the QP variant of rkmpc with OSQP
 #: (warm-started, as the speed issue asks) and with DAQP.
 EXTRA_CONTROLLERS = (
-    ("nominal-kmpc-daqp", "nominal-kmpc", {"solver": "DAQP", "solver_options": {}}),
-    ("rkmpc-qp", "rkmpc-qp", {"solver": "OSQP", "solver_options": {}}),
-    ("rkmpc-qp-daqp", "rkmpc-qp", {"solver": "DAQP", "solver_options": {}}),
+    ("nominal-kmpc-daqp", "nominal-kmpc", {"solver": "DAQP"}),
+    ("rkmpc-qp", "rkmpc-qp", {"solver": "OSQP"}),
+    ("rkmpc-qp-daqp", "rkmpc-qp", {"solver": "DAQP"}),
 )
 
 
@@ -177,9 +177,10 @@ def _is_robust(controller) -> bool:
 
 
 def _solver_of(controller, problem) -> tuple[str, dict]:
-    """The ``(solver, options)`` a controller uses for one of its CVXPY problems."""
+    """The ``(solver, options)`` a controller uses for one of its CVXPY problems (its settings' name and options)."""
     pick = getattr(controller, "_solver_for", None)
-    return pick(problem) if pick is not None else (controller.solver, controller.solver_options)
+    settings = pick(problem) if pick is not None else controller.solver
+    return settings.name, settings.options
 
 
 class _Recorder:
@@ -209,7 +210,7 @@ class _Recorder:
         numeric = settings is not None
         if numeric:
             problem = c.reference_problem(problem)
-            solver, options = settings.solver, settings.options
+            solver, options = settings.name, settings.options
             status, t = out.status, out.solver_time_s
         else:
             solver, options = _solver_of(c, problem)
@@ -372,7 +373,7 @@ def run_bench(config="duffing_paper", seeds=3, steps: int | None = None, control
                     for r in rows:
                         r.update(env=exp.env.id, controller=spec.label, scenario=sc.name, seed=seed, robust=robust,
                                  # the solvers its problems use (every layer of the calibrated rkmpc is a QP)
-                                 solver="+".join(solvers or [getattr(controller, "solver", "-")]),
+                                 solver="+".join(solvers or [getattr(getattr(controller, "solver", None), "name", "-")]),
                                  final_error=final_error, reached=reached, native=native)
                     step_rows.extend(rows)
                     if progress:

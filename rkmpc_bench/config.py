@@ -641,7 +641,7 @@ def _check_defaults_reach_a_controller(exp: Experiment) -> None:
     accepted: set[str] = {"Q", "R"}   # they also define the benchmark's tracking cost (CostSpec)
     for c in exp.controllers:
         try:
-            accepted.update(accepted_parameters(resolve_controller(c.name)))
+            accepted.update(accepted_parameters(resolve_controller(c.name), legacy=True))
         except ValueError:
             return  # an unknown controller is reported by the controller check that follows
     unknown = sorted(k for k in defaults if k not in accepted)

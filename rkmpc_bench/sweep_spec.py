@@ -245,7 +245,7 @@ def _check_reaches_a_controller(path: str, exp: Experiment) -> None:
     if accepted is None:
         return
     reached = [c.label for c in exp.controllers
-               if key in accepted(registry.resolve_controller(c.name)) and key not in c.params]
+               if key in accepted(registry.resolve_controller(c.name), legacy=True) and key not in c.params]
     if not reached:
         raise ConfigError(f"sweep.grid.{path}: no controller uses the default {key!r} (none accepts it, "
                           f"or each sets it in its own params), so the sweep would change nothing")

@@ -282,3 +282,52 @@ def test_a_controller_that_does_not_report_its_stats_never_gets_the_previous_ste
         _, second, _, _ = timed_act(c, np.zeros(2))
     assert second.status == UNREPORTED and np.isnan(second.solver_time_s)       # not the previous step's 0.5
     assert second is not first and any("did not set last_stats" in str(w.message) for w in caught)
+
+
+def test_solver_settings_are_one_object():
+    """``solver`` takes a name or ``{name, options, warm_start, reuse}``; old configs' ``solver_options`` still read."""
+    from rkmpc_bench.controllers.solvers import SolverSettings
+
+    c = make_controller("nominal-kmpc", {"solver": {"name": "ecos", "options": {"max_iters": 50}}})
+    assert c.solver == SolverSettings("ECOS", {"max_iters": 50})
+    assert make_controller("rkmpc", {"solver": {"options": {"max_iter": 50}}}).solver == SolverSettings(
+        "CLARABEL", {"max_iter": 50})                                # no name: the controller's default solver
+    assert make_controller("rkmpc", {}).qp_solver == SolverSettings("DAQP", {"eta_prox": 1e-10})
+    assert make_controller("rkmpc", {"qp_solver": None}).qp_solver is None
+    # the keys of configs written before (the committed results' config.yaml): the same settings
+    legacy = [({"solver": "ECOS", "solver_options": {"max_iters": 50}}, {"solver": {"name": "ECOS", "options": {
+        "max_iters": 50}}}), ({"solver_options": {"max_iter": 5}, "qp_solver_options": {"iter_limit": 9}},
+                              {"solver": {"options": {"max_iter": 5}}, "qp_solver": {"options": {"iter_limit": 9}}})]
+    for old, new in legacy:
+        a, b = make_controller("rkmpc", old), make_controller("rkmpc", new)
+        assert (a.solver, a.qp_solver) == (b.solver, b.qp_solver)
+    a = make_controller("rkmpc", {}, defaults={"solver": "CLARABEL", "solver_options": {"max_iter": 50}, "Q": 1.0})
+    assert a.solver == SolverSettings("CLARABEL", {"max_iter": 50})
+    with pytest.raises(ValueError, match="solver_options and solver both give"):
+        make_controller("rkmpc", {"solver": {"name": "ECOS", "options": {}}, "solver_options": {"max_iters": 5}})
+    with pytest.raises(ValueError, match="unknown parameter 'solver_options'"):
+        make_controller("pid-hover", {"solver_options": {}})
+    with pytest.raises(ValueError, match="solver: 'NOSUCH' is not installed"):
+        make_controller("rkmpc", {"solver": {"name": "nosuch"}})
+    with pytest.raises(ValueError, match="qp_solver: 'SCS' has no numeric path"):
+        make_controller("rkmpc", {"qp_solver": "SCS"})
+
+
+@pytest.mark.parametrize("folder", ["results/paper/quadrotor_waypoint", "results/quadrotor_waypoint_more_data"])
+def test_committed_configs_with_solver_options_still_read(folder):
+    """The controllers of a committed results folder's ``config.yaml`` (``solver_options``) are those its config makes now."""
+    from pathlib import Path
+
+    import yaml
+
+    from rkmpc_bench import load_config
+
+    root = Path(__file__).resolve().parents[1]
+    old = yaml.safe_load((root / folder / "config.yaml").read_text())["controllers"]
+    assert any("solver_options" in c["params"] or "solver_options" in c["defaults"] for c in old)
+    new = load_config(Path(folder).name).controllers
+    assert [c["label"] for c in old] == [c.label for c in new]
+    for a, b in zip(old, new):
+        ca, cb = make_controller(a["name"], a["params"], a["defaults"]), b.make()
+        assert getattr(ca, "solver", None) == getattr(cb, "solver", None), a["label"]
+        assert getattr(ca, "qp_solver", None) == getattr(cb, "qp_solver", None), a["label"]

@@ -121,8 +121,8 @@ def _layers_check(seen, solver=None):
     def check(c):
         for layer, lp in c.layers_.items():
             data, layout = c.layer_data(layer)
-            name = solver or c._layer_settings(isinstance(data, QPData)).solver
-            opts = c.qp_solver_options if name == "DAQP" else {}
+            name = solver or c._layer_settings(isinstance(data, QPData)).name
+            opts = c.qp_solver.options if name == "DAQP" and c.qp_solver is not None else {}
             res = make_solver(SolverSettings(name, opts)).solve(data)
             qp = isinstance(data, QPData)
             st, _ = solve_problem(lp.problem, "DAQP" if qp else "CLARABEL", DAQP_REF if qp else {})

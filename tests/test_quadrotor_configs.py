@@ -74,10 +74,12 @@ def test_paper_config_is_the_printed_setting(paper):
     assert set(ctrl) == {"nominal-kmpc", "rkmpc-paper", "rkmpc", "pid-hover"}
     for name in ("nominal-kmpc", "rkmpc-paper"):
         p = ctrl[name].params
-        assert p["ridge"] == 0.0 and p["history"] == "zeros" and p["solver"] == "ECOS"
-    # rkmpc keeps its own defaults (ridge auto, history repeat, CLARABEL) and only adds the lifting
+        assert p["ridge"] == 0.0 and p["history"] == "zeros" and p["solver"]["name"] == "ECOS"
+    # rkmpc keeps its own defaults (ridge auto, history repeat, CLARABEL) and only adds the lifting and the
+    # iteration cap every controller of this config has
     rk = ctrl["rkmpc"].params
-    assert "ridge" not in rk and "history" not in rk and "solver" not in rk
+    assert "ridge" not in rk and "history" not in rk and "name" not in rk["solver"]
+    assert ctrl["rkmpc"].make().solver.name == "CLARABEL"
     assert list(rk.get("relative", ctrl["rkmpc"].defaults.get("relative", []))) == ["x", "y", "z"]
 
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from rkmpc_bench import load_config
-from rkmpc_bench.controllers.mpc import solve_problem
+from rkmpc_bench.controllers.mpc import cvxpy_solve_args, solve_problem
 from rkmpc_bench.controllers.registry import make_controller
 from rkmpc_bench.controllers.rkmpc import RobustKoopmanMPC
 from rkmpc_bench.controllers.distance import norm_factor
@@ -47,11 +47,16 @@ def test_parameters_are_checked():
     with pytest.raises(ValueError, match="warm_start"):
         QPRobustKoopmanMPC(warm_start="sometimes")
     c = make_controller(QP_PATH, {"norm": "linf", "lipschitz": "scaled"})
-    assert c.name == "rkmpc-qp" and c.norm == "linf" and c.solver == "OSQP" and c.lipschitz == "scaled"
-    assert QPRobustKoopmanMPC().solver_options == {"max_iter": 500} and QPRobustKoopmanMPC().norm == "linf"
-    assert QPRobustKoopmanMPC(solver_options={"max_iter": 50, "eps_abs": 1e-4}).solver_options == {
+    assert c.name == "rkmpc-qp" and c.norm == "linf" and c.solver.name == "OSQP" and c.lipschitz == "scaled"
+    assert QPRobustKoopmanMPC().solver.options == {"max_iter": 500} and QPRobustKoopmanMPC().norm == "linf"
+    assert QPRobustKoopmanMPC(solver={"options": {"max_iter": 50, "eps_abs": 1e-4}}).solver.options == {
         "max_iter": 50, "eps_abs": 1e-4}
-    assert QPRobustKoopmanMPC(solver="CLARABEL").solver_options == {}   # the budget is OSQP's option only
+    assert QPRobustKoopmanMPC(solver="CLARABEL").solver.options == {}   # the budget is OSQP's option only
+    # the warm-start strategy and the settings' warm start are one switch: "none" turns it off, a contradiction is refused
+    assert QPRobustKoopmanMPC(warm_start="none").solver.warm_start is False
+    assert QPRobustKoopmanMPC().solver.warm_start is True
+    with pytest.raises(ValueError, match="solver.warm_start: false contradicts warm_start 'shifted'"):
+        QPRobustKoopmanMPC(solver={"name": "OSQP", "warm_start": False})
 
 
 # ---------------------------------------------------------------------------- data
@@ -116,7 +121,7 @@ def test_backoffs_conservative_at_the_same_state(duffing, norm, scenario):
     for _ in range(10):
         u = socp.act(x)
         # the SOCP's data of this step (its robust problem), copied into the QP
-        status_s, _ = solve_problem(socp.problem_, socp.solver, socp.solver_options)
+        status_s, _ = solve_problem(socp.problem_, *cvxpy_solve_args(socp.solver))
         for name, p in ps.items():
             pq[name].value = p.value
         W = ps["tube_W"].value
@@ -128,7 +133,7 @@ def test_backoffs_conservative_at_the_same_state(duffing, norm, scenario):
             s_qp = np.abs(D).sum(axis=0) if norm == "l1" else np.sqrt(k) * np.abs(D).max(axis=0)
             assert np.all(W @ s_qp >= W @ l2 - 1e-12)
             assert np.all(s_qp >= l2 - 1e-12)
-        status_q, _ = solve_problem(qp.problem_, qp.solver, qp.solver_options)
+        status_q, _ = solve_problem(qp.problem_, *cvxpy_solve_args(qp.solver))
         if status_q == "optimal":
             # (2) the QP's own plan is feasible for the SOCP with the same s: sound back-offs
             D, l2 = _distances(qp.S_.value, qp.U_.value, psi_tr, u_tr)
@@ -168,7 +173,7 @@ def test_closed_loop_runs_and_records_stats(duffing, norm, warm):
     info = c.run_info()
     assert info["norm"] == norm and info["warm_start"] == warm
     assert 0.0 <= info["coverage"] <= 1.0
-    assert c._numeric_solvers[""].settings.solver == "OSQP"     # the robust layer went to OSQP, natively
+    assert c._numeric_solvers[""].settings.name == "OSQP"     # the robust layer went to OSQP, natively
 
 
 def test_numeric_and_cvxpy_paths_agree(duffing):
@@ -205,7 +210,7 @@ def test_numeric_osqp_matches_fresh_solves_on_recorded_steps(duffing):
     env, data = duffing
     sc, ds = data["case2"]
     # without the iteration budget: near the budget a warm and a cold start can end on either side of it
-    c = QPRobustKoopmanMPC(solver_options={"max_iter": OSQP_DEFAULTS["max_iter"]}, **DEFAULTS).fit(ds)
+    c = QPRobustKoopmanMPC(solver={"options": {"max_iter": OSQP_DEFAULTS["max_iter"]}}, **DEFAULTS).fit(ds)
     x = _start(env, c, sc)
     agree, total, worst = 0, 0, 0.0
     for _ in range(20):
@@ -216,7 +221,7 @@ def test_numeric_osqp_matches_fresh_solves_on_recorded_steps(duffing):
             data_l, layout = c.layer_data(layer)
             res = c._numeric_solvers[layer].solve(data_l)      # warm, updated in place
             fresh = rebuild_problem(lp.problem)
-            fresh.solve(solver="OSQP", **{**OSQP_DEFAULTS, **c.solver_options})
+            fresh.solve(solver="OSQP", **{**OSQP_DEFAULTS, **c.solver.options})
             total += 1
             # under the iteration budget 'user_limit' and 'infeasible' are the same outcome (next layer)
             agree += (res.status in SOLVED) == (fresh.status in SOLVED)

@@ -92,7 +92,7 @@ def test_iteration_limits_and_options():
     assert make_solver(SolverSettings("ECOS", {"max_iters": 1})).solve(qp).status in (
         "user_limit", "optimal_inaccurate", "inaccurate_rejected")
     with pytest.raises(ValueError, match="solver: expected one of"):
-        SolverSettings("SCS")
+        make_solver(SolverSettings("SCS"))
     with pytest.raises(ValueError, match="no setting 'nope'"):
         make_solver(SolverSettings("CLARABEL", {"nope": 1}))
 
@@ -128,3 +128,23 @@ def test_ecos_reuses_its_matrices_only_while_they_are_unchanged():
         assert np.array_equal(a.x, b.x) and a.objective == b.objective
         x_ref, v_ref = _cvxpy_qp(qp)
         assert np.allclose(a.x, x_ref, atol=2e-5)
+
+
+def test_settings_parse_names_the_field():
+    """A controller's ``solver`` / ``qp_solver``: a name, a mapping or the settings object; bad input names the field."""
+    assert SolverSettings.parse("clarabel") == SolverSettings("CLARABEL")
+    kept = SolverSettings("OSQP", {"max_iter": 7}, warm_start=False)
+    assert SolverSettings.parse(kept) is kept
+    assert SolverSettings.parse({"name": "osqp", "options": {"max_iter": 7}, "warm_start": False}) == kept
+    assert SolverSettings.parse({"options": {"iter_limit": 9}}, "qp_solver", default="DAQP") == SolverSettings(
+        "DAQP", {"iter_limit": 9})
+    assert SolverSettings("DAQP", {"eta_prox": 1.0}).with_default_options({"eta_prox": 2.0, "eps_prox": 0.0}) == \
+        SolverSettings("DAQP", {"eta_prox": 1.0, "eps_prox": 0.0})
+    for bad, match in ((3, "qp_solver: expected a solver name or a mapping"),
+                       ({"nme": "DAQP"}, "qp_solver: unknown key 'nme'"),
+                       ({"name": "DAQP", "options": [1]}, r"qp_solver.options: expected a mapping"),
+                       ({"name": "DAQP", "reuse": "yes"}, r"qp_solver.reuse: expected true or false"),
+                       ({"name": ""}, "qp_solver: expected a solver name"),
+                       ({"options": {}}, r"qp_solver: the mapping names no solver")):
+        with pytest.raises(ValueError, match=match):
+            SolverSettings.parse(bad, "qp_solver")
