@@ -29,6 +29,14 @@ Schema (all keys optional except ``env``, ``scenarios`` and ``controllers``)::
       - {name: rkmpc-paper, label: rkmpc-paper-L10, params: {lipschitz_factor: 10}}
       - {name: "mypkg.mymodule:MyController", params: {...}}
     output: results/duffing_paper
+
+The ``config.yaml`` a run writes into its results folder (the resolved
+config: random scenarios drawn, seeds listed, the cost explicit) reads back
+as a config, so ``rkmpc-bench run results/NAME/config.yaml -o OTHER``
+runs the same experiment again. It holds two keys of its own: ``run`` (what
+the run that wrote it did: kind, episodes, whether cut short), which is read
+and ignored, and each controller's ``defaults`` (the ``controller_defaults``
+it was given), which a config may also use, over ``controller_defaults``.
 """
 from __future__ import annotations
 
@@ -259,7 +267,7 @@ class Experiment:
 
 _TOP_KEYS = {"name", "env", "episode_steps", "reach_tol", "violation_tol", "seeds", "data",
              "controller_defaults", "scenarios", "controllers", "output", "description", "plan_steps", "margin_tol",
-             "cost", "tube_check_every", "deadline_fraction"}
+             "cost", "tube_check_every", "deadline_fraction", "run"}
 
 
 def _parse_seeds(value):
@@ -338,6 +346,8 @@ def parse_experiment(raw: dict, default_name: str = "experiment") -> Experiment:
     if isinstance(raw, dict) and "sweep" in raw:
         raise ConfigError("sweep: this is a sweep config; run it with `rkmpc-bench sweep`")
     _check_keys(raw, _TOP_KEYS, "config")
+    if raw.get("run") is not None and not isinstance(raw["run"], dict):   # a results folder's record: ignored
+        raise ConfigError(f"run: expected the mapping a results folder's config.yaml holds, got {raw['run']!r}")
     name = raw.get("name", default_name)
     if not isinstance(name, str) or not name or "/" in name:
         raise ConfigError(f"name: expected a non-empty string without '/', got {name!r}")
@@ -409,7 +419,7 @@ def parse_experiment(raw: dict, default_name: str = "experiment") -> Experiment:
         where = f"controllers[{i}]"
         if isinstance(c, str):
             c = {"name": c}
-        _check_keys(c, {"name", "label", "params"}, where)
+        _check_keys(c, {"name", "label", "params", "defaults"}, where)
         cname = c.get("name")
         if not isinstance(cname, str) or not cname:
             raise ConfigError(f"{where}.name: expected a controller name, got {cname!r}")
@@ -419,7 +429,10 @@ def parse_experiment(raw: dict, default_name: str = "experiment") -> Experiment:
         label = c.get("label", cname)
         if not isinstance(label, str) or not label:
             raise ConfigError(f"{where}.label: expected a non-empty string, got {label!r}")
-        controllers.append(ControllerSpec(cname, label, dict(params), copy.deepcopy(defaults)))
+        own = c.get("defaults") or {}    # a resolved config's (config.yaml of a results folder)
+        if not isinstance(own, dict):
+            raise ConfigError(f"{where}.defaults: expected a mapping, got {own!r}")
+        controllers.append(ControllerSpec(cname, label, dict(params), copy.deepcopy({**defaults, **own})))
     labels = [c.label for c in controllers]
     if len(set(labels)) != len(labels):
         raise ConfigError(f"controllers: duplicate labels {labels}; give each a distinct `label`")
@@ -637,7 +650,7 @@ def _check_defaults_reach_a_controller(exp: Experiment) -> None:
     """
     from rkmpc_bench.controllers.registry import accepted_parameters, resolve_controller
 
-    defaults = exp.controllers[0].defaults if exp.controllers else {}
+    defaults = {k: None for c in exp.controllers for k in c.defaults}   # a controller's own defaults included
     accepted: set[str] = {"Q", "R"}   # they also define the benchmark's tracking cost (CostSpec)
     for c in exp.controllers:
         try:

@@ -149,3 +149,46 @@ def test_atomic_writes_leave_no_partial_file(tmp_path, monkeypatch):
         io.write_csv_atomic(pd.DataFrame({"a": [2, 3]}), target)
     assert pd.read_csv(target)["a"].tolist() == [1]  # the old table is intact
     assert [p.name for p in tmp_path.iterdir()] == ["t.csv"]  # and no temp file is left
+
+
+def test_a_results_folders_config_runs_again(tiny_run, tmp_path):
+    """``config.yaml`` of a results folder (the resolved config, with its ``run`` record and each controller's
+    ``defaults``) is a config: running it gives the same tables."""
+    from rkmpc_bench import load_config
+
+    exp = load_config(tiny_run.output_dir / "config.yaml")
+    assert [c.defaults for c in exp.controllers] == [c.defaults for c in parse_experiment(
+        __import__("conftest").TINY).controllers]
+    again = run_experiment(exp, output_dir=tmp_path / "again", progress=False)
+    for name in ("steps", "episodes", "summary", "plans"):
+        a, b = getattr(tiny_run, name), getattr(again, name)
+        drop = [c for c in a.columns if c in TIMING_COLUMNS]
+        pd.testing.assert_frame_equal(a.drop(columns=drop), b.drop(columns=drop))
+    raw = yaml.safe_load((tiny_run.output_dir / "config.yaml").read_text())
+    raw["controllers"][0]["defaults"] = {"horizn": 3}
+    with pytest.raises(ValueError, match="no controller uses the default 'horizn'"):
+        from rkmpc_bench.config import validate_experiment
+        validate_experiment(parse_experiment(raw))
+    raw["controllers"][0]["defaults"], raw["run"] = [1], None
+    with pytest.raises(ValueError, match=r"controllers\[0\].defaults: expected a mapping"):
+        parse_experiment(raw)
+    raw["controllers"][0]["defaults"], raw["run"] = {}, "yes"
+    with pytest.raises(ValueError, match="run: expected the mapping"):
+        parse_experiment(raw)
+
+
+def test_every_committed_run_folders_config_reads():
+    """The resolved config of every committed run folder reads back as a config (sweep folders record a grid)."""
+    from pathlib import Path
+
+    from rkmpc_bench import load_config
+
+    root = Path(__file__).resolve().parents[1] / "results"
+    read = 0
+    for path in sorted(root.rglob("config.yaml")):
+        raw = yaml.safe_load(path.read_text())
+        if (raw.get("run") or {}).get("kind") == "run":
+            exp = load_config(path)
+            assert exp.name == raw["name"] and len(exp.controllers) == len(raw["controllers"]), path
+            read += 1
+    assert read >= 5
