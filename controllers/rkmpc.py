@@ -61,6 +61,9 @@ What differs from RK-MPC as printed (``rkmpc-paper``), and why:
    ``soft-tube``   tube constraints hard at the first step, soft (exact L1
                    penalty) afterwards; untightened constraints hard
    ``nominal``     untightened constraints alone, hard (no tube)
+   ``shifted-tube`` the previous plan shifted by one step, if its next state
+                   keeps the one-step tube (no solve;
+                   :meth:`RobustKoopmanMPC._shifted_keeps_tube`)
    ``soft``        untightened constraints soft (exact L1 penalty), no tube
    ``shifted``     the previous plan, shifted (base class)
    ``default``     the input set's Chebyshev centre (base class)
@@ -73,8 +76,8 @@ What differs from RK-MPC as printed (``rkmpc-paper``), and why:
    the layers that are QPs go to ``qp_solver`` (DAQP by default). Neither
    changes which layer answers or what it plans, only how long it takes.
 
-   The default order is ``tube-prefix, nominal, soft`` with the calibrated
-   tube and ``nominal, soft`` with the Lipschitz tube. ``tube-prefix`` keeps
+   The default order is ``tube-prefix, nominal, shifted-tube, soft`` with
+   the calibrated tube and ``nominal, soft`` with the Lipschitz tube. ``tube-prefix`` keeps
    the calibrated tube where the whole horizon cannot have it: an untightened
    plan whose next state keeps the one-step tube acts as before (it is the
    ``nominal`` layer's answer); one that would put the next state at risk is
@@ -92,6 +95,23 @@ What differs from RK-MPC as printed (``rkmpc-paper``), and why:
    0.47 -> 0.68, reach 95% -> 85%), steering by a model wrong by several
    units outside its 30 samples; a fixed ``K`` (1 or 3) left Van der Pol at
    5/20 and 3-7/20.
+   ``shifted-tube`` comes before ``soft`` because, when neither the tube
+   nor the untightened constraints can be met under the current model, the
+   ``soft`` layer steers by that model's long-range predictions where it has
+   no data (in ``weak_actuator`` it drove full force away from the target
+   for 17 steps, far from every bound, and the state swung past
+   ``y_p <= 0.75``), while the previous plan was accepted one step earlier
+   and is kept only while the one-step tube backs its next state
+   (:meth:`RobustKoopmanMPC._shifted_keeps_tube`). Measured against
+   ``tube-prefix, nominal, soft`` (the default until this version), every
+   scenario of the shipped Duffing and Van der Pol configs and of
+   ``configs/conformal_variants*.yaml`` (unseen seeds 100-119): the same runs
+   bit for bit wherever the layer never answers (the paper cases, the random
+   pairs, ``momentum_up``, ``target_near``, ``tight_box``, Van der Pol);
+   ``weak_actuator`` 10/20 -> 4/20 violating runs on seeds 0-19 (max 0.47 ->
+   0.46) and 10/20 -> 1/20 on seeds 100-119 (max 0.34 -> 0.051); ``plunge``'s
+   excess violation on seeds 100-119 0.086 -> 0.0099, on seeds 0-19 the same
+   (README, results).
    The order ``soft-tube, nominal,
    soft`` (the first layer keeping the tube's first step hard and the rest
    penalised) was measured worse on the paper's case 2 (seeds 0-5: 2 of 6 runs
@@ -176,10 +196,13 @@ from .tube import LIPSCHITZ, LipschitzTube, opposite_row_pairs
 __all__ = ["RobustKoopmanMPC", "FALLBACK_LAYERS", "FORMULATIONS", "TUBES", "LayerProblem"]
 
 #: The slack layers tried in order when the robust problem is infeasible.
-FALLBACK_LAYERS = ("", "tube-prefix", "soft-tube", "nominal", "soft")
+FALLBACK_LAYERS = ("", "tube-prefix", "soft-tube", "nominal", "shifted-tube", "soft")
+
+#: The layers that have no problem of their own (nothing is solved for them).
+UNSOLVED_LAYERS = ("shifted-tube",)
 
 #: The default order of the slack layers per tube (item 7): the tube-prefix layer was measured with the calibrated tube.
-DEFAULT_FALLBACK = {"conformal": ("tube-prefix", "nominal", "soft"), "lipschitz": ("nominal", "soft")}
+DEFAULT_FALLBACK = {"conformal": ("tube-prefix", "nominal", "shifted-tube", "soft"), "lipschitz": ("nominal", "soft")}
 
 #: How the problems are formulated and solved: the numeric layer (condensed data from numpy, the default), or
 #: CVXPY with the surrogate trajectory as variables (``"cvxpy"``, the printed form; ``"sparse"`` is the same)
@@ -240,9 +263,9 @@ class RobustKoopmanMPC(KoopmanMPC):
         Penalty on the tube slack in the ``soft-tube`` layer (default ``slack_penalty``).
     online_lipschitz : bool, optional
         Let online data raise ``L`` (item 4; default true); ``False`` keeps the offline value.
-    fallback_layers : sequence of {"tube-prefix", "soft-tube", "nominal", "soft"}, optional
-        Order of the slack layers (item 7); default ``tube-prefix, nominal,
-        soft`` with the calibrated tube, ``nominal, soft`` with the Lipschitz tube.
+    fallback_layers : sequence of {"tube-prefix", "soft-tube", "nominal", "shifted-tube", "soft"}, optional
+        Order of the fallback layers (item 7); default ``tube-prefix, nominal,
+        shifted-tube, soft`` with the calibrated tube, ``nominal, soft`` with the Lipschitz tube.
     online_ridge : {"adaptive", "fixed"}
         With ``online="refit"``: re-apply the ridge rule to every refit
         (``"adaptive"``, the ridge only grows) or keep the offline ridge.
@@ -458,7 +481,8 @@ class RobustKoopmanMPC(KoopmanMPC):
         self.backoff_pre_ = (cp.Parameter(self.backoff_.shape, nonneg=True, name="prefix_backoff",
                                           value=np.zeros(self.backoff_.shape))
                              if prefix and self.backoff_ is not None else None)
-        built = ("",) + self.fallback_layers + (("nominal",) if prefix and "nominal" not in self.fallback_layers else ())
+        built = ("",) + tuple(layer for layer in self.fallback_layers if layer not in UNSOLVED_LAYERS) + (
+            ("nominal",) if prefix and "nominal" not in self.fallback_layers else ())
         self.layers_ = {layer: self._layer_problem(layer, task) for layer in built}
         self._solver_cache = {}
         self._pairs = opposite_row_pairs(task.P, task.q)
@@ -776,6 +800,18 @@ class RobustKoopmanMPC(KoopmanMPC):
         certified = self._tube_infeasible(psi)
         nominal_failed = False              # the tube-prefix layer solved the nominal problem this step, unsolved
         for layer in ("",) + self.fallback_layers:
+            if layer == "shifted-tube":
+                if self._shifted_keeps_tube(psi):
+                    # the base class's shifted fallback applies the plan; only its name is this layer's
+                    self._last_S = None
+                    self._forget_plan()
+                    self._answered = None
+                    self._take_shifted = True
+                    if conformal:
+                        self._start_segment(psi)
+                    return None, StepStats(t_total, status0 or "infeasible",
+                                           extra={"certified": False, "robust": False})
+                continue
             lp = self.layers_[layer]
             if layer in certified:          # no solve: infeasible by the certificate of _tube_infeasible
                 status0 = status0 or "infeasible"
@@ -974,6 +1010,32 @@ class RobustKoopmanMPC(KoopmanMPC):
         solver = self._numeric_solvers.get(lp.layer)
         return solver is not None and not solver.keeps_state
 
+    def _shifted_keeps_tube(self, psi) -> bool:
+        """The ``shifted-tube`` layer's test: the previous plan, shifted by one step, keeps its next state safe.
+
+        The plan is the last one a layer solved (with the base class's
+        ``plan_age_`` shifts since); its next input is the one after those
+        already applied. Its next lifted state under the current model is
+        (10) at ``t = 0``, ``A Psi_0 + B u + E eps_0^sur``, and the test is
+        :meth:`_one_step_safe` with the tube in use. ``False`` when no plan
+        is left (none solved yet in this episode, or all ``T`` inputs used).
+
+        Why this layer comes before ``soft`` (module docstring, item 7): when
+        neither the tube nor the untightened constraints can be met under the
+        current model, the infeasibility is that model's long-range
+        prediction, made where it has no data; the shifted plan is the one a
+        layer accepted at the previous step (the candidate of the classical
+        recursive-feasibility argument, exact for an exact model), and it is
+        kept only while the one-step tube, the part of the prediction that
+        the calibration backs, keeps its next state in the safe set. Nothing
+        is certified by it.
+        """
+        if self.plan_ is None or self.plan_age_ + 1 >= self.plan_.shape[1]:
+            return False
+        U = self.plan_[:, self.plan_age_ + 1:]
+        psi1 = self._A_full() @ psi + self._B_full() @ U[:, 0] + self.model_.E_ @ self.eps_sur_.value[:, 0]
+        return self._one_step_safe(psi, U, np.column_stack([psi, psi1]))
+
     def _one_step_safe(self, psi, U, S) -> bool:
         """Whether the one-step tube keeps the next state of plan ``(U, S)`` inside the safe set (item 8).
 
@@ -1018,6 +1080,10 @@ class RobustKoopmanMPC(KoopmanMPC):
                 x = psi[: self.model_.C_.shape[0]]   # the measured state: the current block of the lifted state
                 return np.asarray(self.safe_policy_.act(x), dtype=float), "safe-policy"
             return self.u_default_, "safe-default"
+        if getattr(self, "_take_shifted", False):   # the shifted-tube layer answered (its test passed in _solve)
+            self._take_shifted = False
+            u, _ = super()._fallback(psi, stats)
+            return u, "shifted-tube"
         return super()._fallback(psi, stats)
 
     def _start_segment(self, psi) -> None:

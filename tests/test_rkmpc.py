@@ -272,7 +272,7 @@ def test_tube_prefix_layer_keeps_the_tube_for_the_largest_feasible_number_of_ste
     opts = {"initial_state": [-0.5, 0.0], "target": [0.5, 0.0]}
     ds = collect(env, 10, 20, 0, reset_options=opts)
     c = RobustKoopmanMPC(horizon=20, formulation=formulation).fit(ds)
-    assert c.fallback_layers == ("tube-prefix", "nominal", "soft")          # the calibrated tube's default
+    assert c.fallback_layers == ("tube-prefix", "nominal", "shifted-tube", "soft")   # the calibrated tube's default
     assert RobustKoopmanMPC(tube="lipschitz").fallback_layers == ("nominal", "soft")
     obs, _ = env.reset(seed=0, options=opts)
     c.reset(obs, env.unwrapped.task)
@@ -498,3 +498,37 @@ def test_observe_then_act_gives_the_inputs_of_act_alone(tube):
     c.observe(obs)
     with pytest.raises(RuntimeError, match="after observe"):
         c.act(obs + 0.1)
+
+
+def test_shifted_tube_layer_keeps_the_previous_plan_while_its_next_state_keeps_the_tube():
+    """Item 7's ``shifted-tube``: with neither the tube nor the untightened constraints feasible under the model,
+    the previous plan's next input acts if the one-step tube keeps its next state safe; else ``soft`` answers."""
+    env, ds, x0, tgt = _duffing(2, seed=2, max_force=2.0)     # duffing_stress's weak_actuator, data seed 2
+    assert RobustKoopmanMPC().fallback_layers == ("tube-prefix", "nominal", "shifted-tube", "soft")
+    assert RobustKoopmanMPC(tube="lipschitz").fallback_layers == ("nominal", "soft")
+    with pytest.raises(ValueError, match="fallback_layers"):
+        RobustKoopmanMPC(fallback_layers=("shifted",))
+    kinds = {}
+    for layers in (None, ("tube-prefix", "nominal", "soft")):
+        c = RobustKoopmanMPC(fallback_layers=layers).fit(ds)
+        assert "shifted-tube" not in c.layers_          # nothing to build or solve for it
+        obs, _ = env.reset(options={"initial_state": x0, "target": tgt})
+        c.reset(obs, env.unwrapped.task)
+        seen = []
+        for _ in range(12):
+            plan, age = (None, 0) if c.plan_ is None else (c.plan_.copy(), c.plan_age_)
+            u = c.act(obs)
+            kind = c.last_stats.fallback
+            seen.append(kind)
+            if kind == "shifted-tube":
+                assert np.array_equal(u, plan[:, age + 1])             # the shifted plan's next input
+                psi = c.psi_                                            # and the one-step tube keeps its next state
+                psi1 = c._A_full() @ psi + c._B_full() @ u + c.model_.E_ @ c.eps_sur_.value[:, 0]
+                assert c._one_step_safe(psi, u[:, None], np.column_stack([psi, psi1]))
+                assert c.last_stats.extra["certified"] is False
+            obs, *_ = env.step(u)
+        kinds[layers] = seen
+    assert "shifted-tube" in kinds[None]
+    first = kinds[None].index("shifted-tube")
+    assert kinds[None][:first] == kinds[("tube-prefix", "nominal", "soft")][:first]   # the same until then
+    assert kinds[("tube-prefix", "nominal", "soft")][first] == "soft"                 # where soft answered before
