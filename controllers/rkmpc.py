@@ -803,14 +803,8 @@ class RobustKoopmanMPC(KoopmanMPC):
             if layer == "shifted-tube":
                 if self._shifted_keeps_tube(psi):
                     # the base class's shifted fallback applies the plan; only its name is this layer's
-                    self._last_S = None
-                    self._forget_plan()
-                    self._answered = None
                     self._take_shifted = True
-                    if conformal:
-                        self._start_segment(psi)
-                    return None, StepStats(t_total, status0 or "infeasible",
-                                           extra={"certified": False, "robust": False})
+                    return self._no_plan(psi, t_total, status0 or "infeasible")
                 continue
             lp = self.layers_[layer]
             if layer in certified:          # no solve: infeasible by the certificate of _tube_infeasible
@@ -830,12 +824,7 @@ class RobustKoopmanMPC(KoopmanMPC):
             if self.solved(status):
                 break
         else:
-            self._last_S = None
-            self._forget_plan()
-            self._answered = None
-            if conformal:
-                self._start_segment(psi)
-            return None, StepStats(t_total, status0, extra={"certified": False, "robust": False})
+            return self._no_plan(psi, t_total, status0)
         self._answered = lp
         U, value, slack = self._layer_solution(lp)
         S = self._surrogate_value(U, lp)
@@ -887,6 +876,15 @@ class RobustKoopmanMPC(KoopmanMPC):
             stats.planned_states = stats.backoffs = None
             return None, stats
         return U, stats
+
+    def _no_plan(self, psi, t_total: float, status: str) -> tuple[None, StepStats]:
+        """No layer's plan acts at this step (a base-class fallback does): its bookkeeping and stats."""
+        self._last_S = None
+        self._forget_plan()
+        self._answered = None
+        if self.tube == "conformal":
+            self._start_segment(psi)
+        return None, StepStats(t_total, status, extra={"certified": False, "robust": False})
 
     def _forget_plan(self) -> None:
         """No plan of the Lipschitz tube acts at this step: no one-step coverage sample at the next transition."""
