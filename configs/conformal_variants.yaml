@@ -10,6 +10,10 @@
 #   rkmpc-soft-tube       the default with fallback layers soft-tube, nominal, soft
 #   rkmpc-no-prefix       the default without the tube-prefix layer (fallback layers nominal, soft)
 #   rkmpc-alpha-0.01      the default with alpha = 0.01 instead of 0.05 (a tube meant to fail 5x less often)
+#   rkmpc-aci-narrowing   the default with aci_narrowing: true (ACI as published: the online level may
+#                         rise above alpha and narrow the tube below the offline quantile)
+#   rkmpc-aci-before      the online calibration before this version: aci_gamma 0.005, the level free
+#                         to rise, the threshold stuck at the largest score seen (aci_tracking 0)
 #   rkmpc-lipschitz       the Lipschitz tube (the former default)
 #
 # Everything else as duffing_stress.yaml (N_D = 30 from the initial state, 80 steps).
@@ -42,4 +46,6 @@ controllers:
   - {name: rkmpc, label: rkmpc-soft-tube, params: {fallback_layers: [soft-tube, nominal, soft]}}
   - {name: rkmpc, label: rkmpc-no-prefix, params: {fallback_layers: [nominal, soft]}}
   - {name: rkmpc, label: rkmpc-alpha-0.01, params: {alpha: 0.01}}
+  - {name: rkmpc, label: rkmpc-aci-narrowing, params: {aci_narrowing: true}}
+  - {name: rkmpc, label: rkmpc-aci-before, params: {aci_gamma: 0.005, aci_tracking: 0.0, aci_narrowing: true}}
   - {name: rkmpc, label: rkmpc-lipschitz, params: {tube: lipschitz}}

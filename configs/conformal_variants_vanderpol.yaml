@@ -24,4 +24,6 @@ controllers:
   - {name: rkmpc, label: rkmpc-soft-tube, params: {fallback_layers: [soft-tube, nominal, soft]}}
   - {name: rkmpc, label: rkmpc-no-prefix, params: {fallback_layers: [nominal, soft]}}
   - {name: rkmpc, label: rkmpc-alpha-0.01, params: {alpha: 0.01}}
+  - {name: rkmpc, label: rkmpc-aci-narrowing, params: {aci_narrowing: true}}
+  - {name: rkmpc, label: rkmpc-aci-before, params: {aci_gamma: 0.005, aci_tracking: 0.0, aci_narrowing: true}}
   - {name: rkmpc, label: rkmpc-lipschitz, params: {tube: lipschitz}}

@@ -108,17 +108,59 @@ Guarantees and what they rest on
   observed, ``alpha_{t+1} = alpha_t + gamma (alpha - err_t)`` with
   ``err_t = 1`` when that segment's score exceeded the threshold it was
   planned with, and the threshold is the ``1 - alpha_t`` conformal quantile of
-  the offline and online scores. For *any* sequence of scores, exchangeable
-  or not, the long-run miscoverage satisfies
-  ``|mean_t err_t - alpha| <= (max(alpha_1, 1 - alpha_1) + gamma) / (gamma n)``
-  after ``n`` updates: a long-run average, not a per-step guarantee.
-  One deviation, counted in the tables: when ``1 - alpha_t`` exceeds the
-  finite-sample level ``n / (n + 1)`` of the ``n`` scores, ACI's threshold is
-  ``+inf`` (an infinite back-off: the robust problem is infeasible and no step
-  is certified until enough covered segments raise ``alpha_t`` again). Here
-  the threshold is then the largest score seen, the widest tube the data
-  support (``capped``); the bound above holds for the uncapped sequence only,
-  and ``aci_capped_steps`` reports how often the cap was in force.
+  the offline and online scores. Summing the update gives the identity
+  ``mean_t err_t - alpha = (alpha_1 - alpha_{n+1}) / (gamma n)`` after ``n``
+  updates, so the long-run miscoverage tracks ``alpha`` for *any* sequence of
+  scores, exchangeable or not, as long as ``alpha_t`` stays bounded: a
+  long-run average, not a per-step guarantee. In ACI as published
+  ``alpha_t >= -gamma``, because a level below 0 gives the infinite threshold,
+  which cannot miss, and the bound is
+  ``(max(alpha_1, 1 - alpha_1) + gamma) / (gamma n)``.
+* **The step size** ``gamma`` (``aci_gamma``, default ``"auto"`` =
+  ``alpha / (1 - alpha)``, 0.0526 at ``alpha = 0.05``): one miss takes the
+  level from ``alpha`` to 0, the edge of what the scores support, and
+  ``(1 - alpha) / alpha`` covered segments (19) bring it back. An episode has
+  about 70 segments, so a step of 0.005 (the default before) needed ten misses
+  before the level had moved by ``alpha``, and the bound above was 2.7, no
+  bound at all, within an episode (README: with it the plans of
+  ``momentum_up``'s slow approach held in 91 % of the plans where 95 % were
+  claimed).
+* **Widen only** (``aci_narrowing=False``, the default): the level never
+  rises above ``alpha``, ``alpha_{t+1} = min(alpha, alpha_t + gamma (alpha -
+  err_t))``, so the online threshold is never below the offline ``1 - alpha``
+  quantile. The clipped update is at most the unclipped one, so summing it
+  keeps ``mean_t err_t - alpha <= (alpha_1 - alpha_{n+1}) / (gamma n)``: the
+  bound on miscoverage holds as before, only the one on over-coverage is
+  given up. Why: ACI scores a segment along the inputs that were *applied*,
+  while a plan's tube must also hold along its own later inputs, which are
+  never applied; on the quadrotor the closed-loop segments missed at 0.5 %, so
+  a two-sided level rose to 0.5 and shrank the tube fivefold, and the plans'
+  tubes then held on the true system in only 63-74 % of the plans of two seeds
+  (README).
+* **Beyond the largest score** (our extension, counted in the tables as
+  ``aci_capped_steps``). When ``1 - alpha_t`` exceeds the finite-sample level
+  ``n / (n + 1)`` of the ``n`` scores, ACI's threshold is ``+inf``: an
+  infinite back-off, so the robust problem is infeasible and no step would be
+  certified until enough covered segments raise ``alpha_t`` again. Here the
+  level is then *capped*: the threshold is ``M (1 + ell E)``, with ``M`` the
+  largest score seen and ``E`` the excess of that stretch, a quantile
+  tracker on the score scale (the P part of conformal PID control,
+  Angelopoulos, Candès and Tibshirani 2023, with their scale-adaptive step
+  ``ell M``; ``ell`` is ``aci_tracking``, default 0.1, theirs):
+  ``E <- max(0, E + err_t - alpha)`` at each update while capped, ``E = 0``
+  otherwise. So a capped threshold widens by ``0.095 M`` per further miss and
+  narrows by ``0.005 M`` per covered segment. *Guarantee.* If every score is
+  at most ``B``: a segment planned with ``E >= E* = (B / M_0 - 1) / ell``
+  (``M_0`` the largest offline score, ``M >= M_0``) cannot miss, and at most
+  ``T + 1`` segments planned earlier are open, each miss adding less than 1
+  to ``E``, so ``E <= E* + T + 1``;
+  since clipping at 0 only raises ``E``, the level falls by at most
+  ``gamma (E* + T + 1)`` in a capped stretch, so ``alpha_t >= -gamma (E* + T
+  + 2)`` and the identity above gives
+  ``mean_t err_t <= alpha + (alpha_1 + gamma (E* + T + 2)) / (gamma n)``
+  (tested on an adversarial sequence). With ``ell = 0`` the threshold stays at
+  ``M`` (the behaviour before) and the level is not bounded below: misses
+  beyond the largest score are not counted against anything.
 
 Nothing here is a worst-case certificate: a calibrated tube promises a
 frequency, and the runner measures it on the true system (tube validity).
@@ -424,14 +466,31 @@ class AdaptiveConformal:
         Step size of the level update (>= 0; 0: plain split conformal).
     scores : array_like
         Offline calibration scores; online scores are appended.
+    tracking : float
+        ``ell``: the relative step of the quantile tracker beyond the largest
+        score (module docstring; 0: the threshold stays at the largest score).
+    widen_only : bool
+        Keep ``alpha_t <= alpha`` (module docstring; False: ACI as published).
+
+    Attributes
+    ----------
+    alpha_t : float
+        The current level.
+    excess : float
+        ``E``: the tracker's excess in the current capped stretch (0 when not capped).
+    capped : bool
+        Whether the level is beyond the scores' finite-sample level.
     """
 
     alpha: float
     gamma: float
     scores: list = field(default_factory=list)
+    tracking: float = 0.0
+    widen_only: bool = False
     alpha_t: float = float("nan")
     updates: int = 0
     misses: int = 0
+    excess: float = 0.0
 
     def __post_init__(self):
         self.scores = [float(s) for s in self.scores]
@@ -441,16 +500,20 @@ class AdaptiveConformal:
     def _refresh(self) -> None:
         q = conformal_quantile(self.scores, self.alpha_t)
         self.capped = bool(not np.isfinite(q) and q > 0 and self.scores)
-        self._threshold = float(np.max(self.scores)) if self.capped else q
+        self._threshold = float(np.max(self.scores)) * (1.0 + self.tracking * self.excess) if self.capped else q
 
     @property
     def threshold(self) -> float:
-        """``c_hat_t``: the ``1 - alpha_t`` conformal quantile of the scores so far."""
+        """``c_hat_t``: the ``1 - alpha_t`` conformal quantile of the scores so far (``M (1 + ell E)`` when capped)."""
         return self._threshold
 
     def record(self, covered: bool) -> None:
-        """The level update of one segment: ``alpha_{t+1} = alpha_t + gamma (alpha - err_t)``."""
-        self.alpha_t = self.alpha_t + self.gamma * (self.alpha - (0.0 if covered else 1.0))
+        """The level update of one segment, ``alpha_{t+1} = alpha_t + gamma (alpha - err_t)``, and the tracker's excess."""
+        err = 0.0 if covered else 1.0
+        self.excess = max(0.0, self.excess + err - self.alpha) if self.capped else 0.0
+        self.alpha_t = self.alpha_t + self.gamma * (self.alpha - err)
+        if self.widen_only:
+            self.alpha_t = min(self.alpha_t, self.alpha)
         self.updates += 1
         self.misses += int(not covered)
         self._refresh()
@@ -616,12 +679,17 @@ class CalibratedTube:
     ----------
     alpha : float
         Target miscoverage (share of plans whose tube may fail).
-    aci_gamma : float
-        Step size of adaptive conformal inference (0: split conformal only).
+    aci_gamma : float or "auto"
+        Step size of adaptive conformal inference (0: split conformal only;
+        ``"auto"``: ``alpha / (1 - alpha)``, module docstring).
     shape : {"incremental", "response", "empirical"}
         The shape of the back-offs (module docstring).
     floor : float
         ``delta0`` of the incremental shape.
+    aci_tracking : float
+        ``ell``: the relative step of the threshold beyond the largest score (module docstring).
+    aci_narrowing : bool
+        Let the level rise above ``alpha`` (ACI as published); default False: widen only (module docstring).
 
     Attributes
     ----------
@@ -644,10 +712,17 @@ class CalibratedTube:
     calibration_ : OnlineCalibration
     """
 
-    def __init__(self, alpha: float = 0.05, aci_gamma: float = 0.005, shape: str = "incremental", floor: float = 0.1):
+    def __init__(self, alpha: float = 0.05, aci_gamma="auto", shape: str = "incremental", floor: float = 0.1,
+                 aci_tracking: float = 0.1, aci_narrowing: bool = False):
         if shape not in CONFORMAL_SHAPES:
             raise ValueError(f"conformal_shape: expected one of {list(CONFORMAL_SHAPES)}, got {shape!r}")
         self.alpha, self.aci_gamma, self.shape, self.floor = alpha, aci_gamma, shape, floor
+        self.aci_tracking, self.aci_narrowing = aci_tracking, aci_narrowing
+
+    @property
+    def gamma(self) -> float:
+        """The step size in use: ``aci_gamma``, or ``alpha / (1 - alpha)`` for ``"auto"``."""
+        return self.alpha / (1.0 - self.alpha) if self.aci_gamma == "auto" else float(self.aci_gamma)
 
     @property
     def incremental(self) -> bool:
@@ -675,7 +750,8 @@ class CalibratedTube:
 
     def reset(self, P, C) -> None:
         """Start an episode: ACI from the offline scores, no open segment."""
-        self.aci_ = AdaptiveConformal(self.alpha, self.aci_gamma, self.scores_)
+        self.aci_ = AdaptiveConformal(self.alpha, self.gamma, self.scores_, tracking=self.aci_tracking,
+                                      widen_only=not self.aci_narrowing)
         self.calibration_ = OnlineCalibration(self.aci_, P, C, self.horizon,
                                               floor=self.floor if self.incremental else None,
                                               scale=self.scale_ if self.incremental else None)
@@ -719,6 +795,7 @@ class CalibratedTube:
         cal = getattr(self, "calibration_", None)
         return {
             "alpha": self.alpha,
+            "aci_gamma": self.gamma,
             "calibration_scores": int(np.size(self.scores_)),
             "c_hat_offline": float(self.threshold_),
             "c_hat_final": float(aci.threshold) if aci is not None else float("nan"),

@@ -294,8 +294,18 @@ class RobustKoopmanMPC(KoopmanMPC):
         Lipschitz response tube (items 1, 3; needed by ``terminal="ellipsoid"``).
     alpha : float
         Target miscoverage of the calibrated tube (share of plans whose tube may fail), default 0.05.
-    aci_gamma : float
-        Step size of adaptive conformal inference (0: split conformal only), default 0.005.
+    aci_gamma : float or "auto"
+        Step size of adaptive conformal inference (0: split conformal only);
+        default ``"auto"``, ``alpha / (1 - alpha)``: one miss takes the level
+        to the edge of the scores (:mod:`.conformal`; 0.005 before).
+    aci_tracking : float
+        Relative step of the threshold beyond the largest score (the quantile
+        tracker of :mod:`.conformal`; default 0.1, 0: the threshold stays at
+        the largest score, the behaviour before).
+    aci_narrowing : bool
+        Let the online level rise above ``alpha``, narrowing the tube below the
+        offline calibration (ACI as published, the behaviour before); default
+        False: the online level only widens it (:mod:`.conformal`).
     conformal_shape : {"incremental", "response", "empirical"}
         Shape of the calibrated back-offs (:mod:`.conformal`): growing with the
         plan's scaled distance to the point where the disturbance estimate was
@@ -321,8 +331,9 @@ class RobustKoopmanMPC(KoopmanMPC):
                  online_ridge: str = "adaptive", tube_penalty: float | None = None, online_lipschitz: bool | None = None,
                  fallback_layers=None, relative=(),
                  formulation: str | None = None, qp_solver="DAQP", tube: str = "conformal", alpha: float = 0.05,
-                 aci_gamma: float = 0.005, untrusted: str = "auto", conformal_shape: str = "incremental",
-                 conformal_floor: float = 0.1, safe_default: str = "auto"):
+                 aci_gamma="auto", untrusted: str = "auto", conformal_shape: str = "incremental",
+                 conformal_floor: float = 0.1, safe_default: str = "auto", aci_tracking: float = 0.1,
+                 aci_narrowing: bool = False):
         super().__init__(d_x=d_x, d_u=d_u, ridge=ridge, history=history, horizon=horizon, Q=Q, R=R,
                          solver=SolverSettings.parse(solver, "solver", "CLARABEL"),   # a mapping without name: ours
                          relative=relative, formulation=formulation)
@@ -372,10 +383,18 @@ class RobustKoopmanMPC(KoopmanMPC):
             raise ValueError(f"tube: expected one of {list(TUBES)}, got {tube!r}")
         if not (isinstance(alpha, (int, float)) and not isinstance(alpha, bool) and 0 < alpha < 1):
             raise ValueError(f"alpha: expected a miscoverage level in (0, 1), got {alpha!r}")
-        if not (isinstance(aci_gamma, (int, float)) and not isinstance(aci_gamma, bool)
-                and np.isfinite(aci_gamma) and aci_gamma >= 0):
-            raise ValueError(f"aci_gamma: expected a nonnegative step size, got {aci_gamma!r}")
-        self.tube, self.alpha, self.aci_gamma = tube, float(alpha), float(aci_gamma)
+        if not (aci_gamma == "auto" or (isinstance(aci_gamma, (int, float)) and not isinstance(aci_gamma, bool)
+                                        and np.isfinite(aci_gamma) and aci_gamma >= 0)):
+            raise ValueError(f"aci_gamma: expected 'auto' or a nonnegative step size, got {aci_gamma!r}")
+        if not (isinstance(aci_tracking, (int, float)) and not isinstance(aci_tracking, bool)
+                and np.isfinite(aci_tracking) and aci_tracking >= 0):
+            raise ValueError(f"aci_tracking: expected a nonnegative step, got {aci_tracking!r}")
+        self.tube, self.alpha = tube, float(alpha)
+        self.aci_gamma = aci_gamma if aci_gamma == "auto" else float(aci_gamma)
+        self.aci_tracking = float(aci_tracking)
+        if not isinstance(aci_narrowing, bool):
+            raise ValueError(f"aci_narrowing: expected true or false, got {aci_narrowing!r}")
+        self.aci_narrowing = aci_narrowing
         if conformal_shape not in CONFORMAL_SHAPES:
             raise ValueError(f"conformal_shape: expected one of {list(CONFORMAL_SHAPES)}, got {conformal_shape!r}")
         self.conformal_shape = conformal_shape
@@ -424,7 +443,8 @@ class RobustKoopmanMPC(KoopmanMPC):
         self.calibrated_tube_ = None
         if self.tube == "conformal":
             self.calibrated_tube_ = CalibratedTube(self.alpha, self.aci_gamma, self.conformal_shape,
-                                                   self.conformal_floor).fit(m, dataset.task.P, self.ridge_,
+                                                   self.conformal_floor, self.aci_tracking,
+                                                   self.aci_narrowing).fit(m, dataset.task.P, self.ridge_,
                                                                              self.horizon, segments=segments)
 
     def _fit_terminal(self, dataset) -> None:

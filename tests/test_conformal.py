@@ -49,6 +49,71 @@ def test_aci_long_run_miscoverage_tracks_alpha_under_a_shift():
 
 
 
+@pytest.mark.parametrize("delay", [0, 5])
+def test_aci_beyond_the_largest_score_keeps_the_level_bounded_on_an_adversarial_sequence(delay):
+    """Module docstring: with the tracker, misses beyond the largest score are bounded, so alpha_t is too.
+
+    The adversary makes every segment miss for as long as it can (a score just above the threshold it was
+    planned with, but at most B: a state creeping away from the data); each segment is resolved ``delay`` updates after it was planned (open segments).
+    The level stays above ``-gamma (E* + T + 2)`` and the miscoverage within the docstring's bound; without
+    the tracker (the threshold stuck at the largest score) the level falls without limit.
+    """
+    alpha, B, n, ell = 0.05, 100.0, 3000, 0.1
+    gamma = alpha / (1 - alpha)
+    rng = np.random.default_rng(3)
+    offline = list(rng.uniform(0.5, 1.0, 30))
+    for tracking in (ell, 0.0):
+        aci = AdaptiveConformal(alpha, gamma, offline, tracking=tracking)
+        planned, misses, lowest = [], 0, aci.alpha_t
+        for t in range(n):
+            planned.append(aci.threshold)
+            if len(planned) > delay:
+                c = planned.pop(0)
+                misses += not aci.update(min(B, 1.001 * c), c)
+                lowest = min(lowest, aci.alpha_t)
+        updates = aci.updates
+        if tracking:
+            e_star = (B / max(offline) - 1) / ell
+            assert lowest >= -gamma * (e_star + delay + 2)
+            assert misses / updates <= alpha + (alpha + gamma * (e_star + delay + 2)) / (gamma * updates)
+            assert misses / updates < 2 * alpha           # and in fact near alpha over these updates
+        else:
+            assert lowest < -gamma * n * 0.5              # stuck at the largest score: a miss at every segment
+            assert misses == updates
+
+
+def test_aci_step_size_auto_moves_the_level_to_the_edge_in_one_miss():
+    from rkmpc_bench.controllers.conformal import CalibratedTube
+    tube = CalibratedTube(alpha=0.05)
+    assert tube.gamma == pytest.approx(0.05 / 0.95)
+    aci = AdaptiveConformal(0.05, tube.gamma, list(np.linspace(0.1, 1.0, 40)))
+    aci.record(False)
+    assert aci.alpha_t == pytest.approx(0.0, abs=1e-15) and aci.capped and aci.threshold == pytest.approx(1.0)
+    aci.record(False)                                     # without the tracker a further miss changes nothing
+    assert aci.threshold == pytest.approx(1.0)
+    aci2 = AdaptiveConformal(0.05, tube.gamma, list(np.linspace(0.1, 1.0, 40)), tracking=0.1)
+    aci2.record(False)
+    aci2.record(False)
+    assert aci2.threshold == pytest.approx(1.0 * (1 + 0.1 * 0.95))
+    for _ in range(5):
+        aci2.record(True)
+    assert aci2.threshold == pytest.approx(1.0 * (1 + 0.1 * (0.95 - 5 * 0.05)))
+
+
+def test_aci_widen_only_never_narrows_below_the_offline_quantile():
+    """alpha_t <= alpha: a long run of covered segments leaves the offline 1 - alpha quantile, not a smaller one."""
+    scores = list(np.linspace(0.1, 1.0, 40))
+    q0 = conformal_quantile(scores, 0.05)
+    both = AdaptiveConformal(0.05, 0.05 / 0.95, scores)
+    once = AdaptiveConformal(0.05, 0.05 / 0.95, scores, widen_only=True)
+    for aci in (both, once):
+        aci.record(False)
+        for _ in range(200):
+            aci.record(True)
+    assert once.alpha_t == pytest.approx(0.05) and once.threshold == q0
+    assert both.alpha_t > 0.5 and both.threshold < q0     # ACI as published narrows past the offline level
+
+
 def _scalar_calibration(T, c, gamma=0.1):
     """A 1-state, 1-row OnlineCalibration whose model is x+ = x + u (A = B = C = P = 1) and sigma_k = k."""
     aci = AdaptiveConformal(0.1, gamma, [c] * 9)          # 9 scores of c: threshold c at alpha 0.1
@@ -135,6 +200,8 @@ def test_conformal_rkmpc_backoffs_are_the_threshold_times_the_shape(tiny_config,
 
 def test_bad_conformal_parameters_name_the_field():
     for kw, field in (({"tube": "gauss"}, "tube"), ({"alpha": 1.5}, "alpha"), ({"aci_gamma": -1}, "aci_gamma"),
+                      ({"aci_gamma": "fast"}, "aci_gamma"), ({"aci_tracking": -0.1}, "aci_tracking"),
+                      ({"aci_narrowing": "yes"}, "aci_narrowing"),
                       ({"untrusted": "maybe"}, "untrusted"), ({"conformal_shape": "wide"}, "conformal_shape"),
                       ({"conformal_floor": 0}, "conformal_floor"), ({"conformal_floor": float("nan")}, "conformal_floor")):
         with pytest.raises(ValueError, match=field):
