@@ -313,21 +313,32 @@ def test_solver_settings_are_one_object():
         make_controller("rkmpc", {"qp_solver": "SCS"})
 
 
-@pytest.mark.parametrize("folder", ["results/paper/quadrotor_waypoint", "results/quadrotor_waypoint_more_data"])
-def test_committed_configs_with_solver_options_still_read(folder):
-    """The controllers of a committed results folder's ``config.yaml`` (``solver_options``) are those its config makes now."""
-    from pathlib import Path
+#: The controllers of ``results/paper/quadrotor_waypoint/config.yaml`` as committed before the solver settings
+#: became one object (at d14e475): the legacy ``solver_options`` key, which results folders of that time hold.
+LEGACY_QUADROTOR_CONTROLLERS = """
+- {name: nominal-kmpc, label: nominal-kmpc, params: {ridge: 0.0, history: zeros, solver: ECOS,
+   solver_options: {max_iters: 50}}}
+- {name: rkmpc-paper, label: rkmpc-paper, params: {ridge: 0.0, history: zeros, solver: ECOS,
+   solver_options: {max_iters: 50}}}
+- {name: rkmpc, label: rkmpc, params: {relative: [x, y, z], solver_options: {max_iter: 50}}}
+- {name: rkmpc, label: rkmpc-lipschitz, params: {relative: [x, y, z], tube: lipschitz,
+   solver_options: {max_iter: 50}}}
+- {name: pid-hover, label: pid-hover, params: {}}
+"""
 
+
+def test_committed_configs_with_solver_options_still_read():
+    """Controllers written with ``solver_options`` (results folders of earlier versions) are those the config makes now."""
     import yaml
 
     from rkmpc_bench import load_config
 
-    root = Path(__file__).resolve().parents[1]
-    old = yaml.safe_load((root / folder / "config.yaml").read_text())["controllers"]
-    assert any("solver_options" in c["params"] or "solver_options" in c["defaults"] for c in old)
-    new = load_config(Path(folder).name).controllers
+    defaults = {"d_x": 2, "d_u": 2, "horizon": 15, "Q": [1.0, 1.0, 1.0, 10.0, 10.0, 10.0, 1.0, 1.0, 1.0, 0.1, 0.1, 0.1],
+                "R": 0.1}
+    old = yaml.safe_load(LEGACY_QUADROTOR_CONTROLLERS)
+    new = load_config("quadrotor_waypoint").controllers
     assert [c["label"] for c in old] == [c.label for c in new]
     for a, b in zip(old, new):
-        ca, cb = make_controller(a["name"], a["params"], a["defaults"]), b.make()
+        ca, cb = make_controller(a["name"], a["params"], defaults), b.make()
         assert getattr(ca, "solver", None) == getattr(cb, "solver", None), a["label"]
         assert getattr(ca, "qp_solver", None) == getattr(cb, "qp_solver", None), a["label"]
