@@ -1,5 +1,7 @@
-# The online calibration of rkmpc's tube on the quadrotor waypoint task, on data seeds
-# 200..209 (used once before, by nominal-kmpc in quadrotor_unseen_seeds; never by rkmpc).
+# The online calibration of rkmpc's tube on the quadrotor waypoint task, on the shipped
+# data seeds 0..9 (those of quadrotor_waypoint_more_data, where the change was measured
+# first) and on seeds 200..209 (used once before, by nominal-kmpc in
+# quadrotor_unseen_seeds; never by rkmpc).
 # Everything as quadrotor_waypoint_more_data.yaml (one 300-step pid-hover trajectory,
 # noise 0.1, d_x = d_u = 2, T = 15, 200 steps).
 #
@@ -15,7 +17,7 @@ name: conformal_variants_quadrotor
 env: {id: rkmpc_bench/Quadrotor-v0}
 episode_steps: 200
 reach_tol: 0.3
-seeds: {range: [200, 210]}
+seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 200, 201, 202, 203, 204, 205, 206, 207, 208, 209]
 plan_steps: [0]
 data:
   trajectories: 1

@@ -122,9 +122,9 @@ Guarantees and what they rest on
   ``(1 - alpha) / alpha`` covered segments (19) bring it back. An episode has
   about 70 segments, so a step of 0.005 (the default before) needed ten misses
   before the level had moved by ``alpha``, and the bound above was 2.7, no
-  bound at all, within an episode (README: with it the plans of
-  ``momentum_up``'s slow approach held in 91 % of the plans where 95 % were
-  claimed).
+  bound at all, within an episode (with it the plans of ``momentum_up``
+  held in 90 % of the plans where 95 % were claimed, on seeds 100-119:
+  ``rkmpc-aci-before`` in ``results/conformal_variants/duffing``).
 * **Widen only** (``aci_narrowing=False``, the default): the level never
   rises above ``alpha``, ``alpha_{t+1} = min(alpha, alpha_t + gamma (alpha -
   err_t))``, so the online threshold is never below the offline ``1 - alpha``
@@ -133,10 +133,11 @@ Guarantees and what they rest on
   bound on miscoverage holds as before, only the one on over-coverage is
   given up. Why: ACI scores a segment along the inputs that were *applied*,
   while a plan's tube must also hold along its own later inputs, which are
-  never applied; on the quadrotor the closed-loop segments missed at 0.5 %, so
-  a two-sided level rose to 0.5 and shrank the tube fivefold, and the plans'
-  tubes then held on the true system in only 63-74 % of the plans of two seeds
-  (README).
+  never applied. On the quadrotor the closed-loop segments of seeds 0 and 2
+  missed at 0.5 %, so a two-sided level rose to 0.48 and shrank the tube about
+  fivefold, and the plans' tubes then held on the true system in only 62.5 %
+  and 74 % of their plans (``results/conformal_variants/quadrotor``,
+  ``rkmpc-aci-narrowing``; 99.5 % with widen only).
 * **Beyond the largest score** (our extension, counted in the tables as
   ``aci_capped_steps``). When ``1 - alpha_t`` exceeds the finite-sample level
   ``n / (n + 1)`` of the ``n`` scores, ACI's threshold is ``+inf``: an

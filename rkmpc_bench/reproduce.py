@@ -61,6 +61,8 @@ REFERENCE: tuple[Entry, ...] = (
     Entry("results/conformal_variants/duffing", (_run("conformal_variants", "results/conformal_variants/duffing"),)),
     Entry("results/conformal_variants/vanderpol",
           (_run("conformal_variants_vanderpol", "results/conformal_variants/vanderpol"),)),
+    Entry("results/conformal_variants/quadrotor",
+          (_run("conformal_variants_quadrotor", "results/conformal_variants/quadrotor"),)),
     Entry("results/lipschitz_ablations", (_run("lipschitz_ablations", "results/lipschitz_ablations"),)),
     Entry("results/qp_variants", (_run("qp_variants", "results/qp_variants"),)),
     Entry("results/quadrotor_unseen_seeds", (_run("quadrotor_unseen_seeds", "results/quadrotor_unseen_seeds"),)),

@@ -58,9 +58,10 @@ controllers:
     - y
     - z
     ridge: auto
-    solver: CLARABEL
-    solver_options:
-      max_iter: 50
+    solver:
+      name: CLARABEL
+      options:
+        max_iter: 50
 - name: rkmpc
   label: rkmpc
   params: {}
@@ -87,9 +88,10 @@ controllers:
     - y
     - z
     ridge: auto
-    solver: CLARABEL
-    solver_options:
-      max_iter: 50
+    solver:
+      name: CLARABEL
+      options:
+        max_iter: 50
 - name: rkmpc
   label: rkmpc-lipschitz
   params:
@@ -117,9 +119,10 @@ controllers:
     - y
     - z
     ridge: auto
-    solver: CLARABEL
-    solver_options:
-      max_iter: 50
+    solver:
+      name: CLARABEL
+      options:
+        max_iter: 50
 - name: pid-hover
   label: pid-hover
   params: {}
@@ -146,9 +149,10 @@ controllers:
     - y
     - z
     ridge: auto
-    solver: CLARABEL
-    solver_options:
-      max_iter: 50
+    solver:
+      name: CLARABEL
+      options:
+        max_iter: 50
 data:
   trajectories: 1
   steps: 300

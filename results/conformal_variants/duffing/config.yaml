@@ -180,6 +180,32 @@ controllers:
     - 1.0
     R: 0.01
 - name: rkmpc
+  label: rkmpc-aci-narrowing
+  params:
+    aci_narrowing: true
+  defaults:
+    d_x: 3
+    d_u: 3
+    horizon: 10
+    Q:
+    - 1.0
+    - 1.0
+    R: 0.01
+- name: rkmpc
+  label: rkmpc-aci-before
+  params:
+    aci_gamma: 0.005
+    aci_tracking: 0.0
+    aci_narrowing: true
+  defaults:
+    d_x: 3
+    d_u: 3
+    horizon: 10
+    Q:
+    - 1.0
+    - 1.0
+    R: 0.01
+- name: rkmpc
   label: rkmpc-lipschitz
   params:
     tube: lipschitz
@@ -235,5 +261,5 @@ description: ''
 run:
   kind: run
   partial: false
-  episodes: 1400
-  episodes_planned: 1400
+  episodes: 1680
+  episodes_planned: 1680

@@ -135,6 +135,32 @@ controllers:
     - 1.0
     R: 0.01
 - name: rkmpc
+  label: rkmpc-aci-narrowing
+  params:
+    aci_narrowing: true
+  defaults:
+    d_x: 3
+    d_u: 3
+    horizon: 20
+    Q:
+    - 1.0
+    - 1.0
+    R: 0.01
+- name: rkmpc
+  label: rkmpc-aci-before
+  params:
+    aci_gamma: 0.005
+    aci_tracking: 0.0
+    aci_narrowing: true
+  defaults:
+    d_x: 3
+    d_u: 3
+    horizon: 20
+    Q:
+    - 1.0
+    - 1.0
+    R: 0.01
+- name: rkmpc
   label: rkmpc-lipschitz
   params:
     tube: lipschitz
@@ -190,5 +216,5 @@ description: ''
 run:
   kind: run
   partial: false
-  episodes: 400
-  episodes_planned: 400
+  episodes: 480
+  episodes_planned: 480

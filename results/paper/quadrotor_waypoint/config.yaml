@@ -37,9 +37,10 @@ controllers:
   params:
     ridge: 0.0
     history: zeros
-    solver: ECOS
-    solver_options:
-      max_iters: 50
+    solver:
+      name: ECOS
+      options:
+        max_iters: 50
   defaults:
     d_x: 2
     d_u: 2
@@ -63,9 +64,10 @@ controllers:
   params:
     ridge: 0.0
     history: zeros
-    solver: ECOS
-    solver_options:
-      max_iters: 50
+    solver:
+      name: ECOS
+      options:
+        max_iters: 50
   defaults:
     d_x: 2
     d_u: 2
@@ -91,8 +93,9 @@ controllers:
     - x
     - y
     - z
-    solver_options:
-      max_iter: 50
+    solver:
+      options:
+        max_iter: 50
   defaults:
     d_x: 2
     d_u: 2
@@ -119,8 +122,9 @@ controllers:
     - y
     - z
     tube: lipschitz
-    solver_options:
-      max_iter: 50
+    solver:
+      options:
+        max_iter: 50
   defaults:
     d_x: 2
     d_u: 2
