@@ -414,7 +414,7 @@ class KoopmanMPC(Controller):
         self._build(task)
         if not self.numeric:
             for problem in self._problems():
-                canonicalise(problem, self._solver_for(problem).name)   # now, not in the first step
+                canonicalise(problem, self.solver_for(problem).name)   # now, not in the first step
 
 
     @property
@@ -434,7 +434,7 @@ class KoopmanMPC(Controller):
                 out.append(val.problem)
         return out
 
-    def _solver_for(self, problem: cp.Problem) -> SolverSettings:
+    def solver_for(self, problem: cp.Problem) -> SolverSettings:
         """The settings of the solver that solves ``problem`` (subclasses may pick per problem)."""
         return self.solver
 
@@ -449,7 +449,7 @@ class KoopmanMPC(Controller):
 
     def _solve_problem(self, problem: cp.Problem) -> tuple[str, float]:
         """:func:`solve_problem` with this controller's solver and options for ``problem``."""
-        solver, options = cvxpy_solve_args(self._solver_for(problem))
+        solver, options = cvxpy_solve_args(self.solver_for(problem))
         if self.on_solve is None:
             return solve_problem(problem, solver, options)
         t0 = time.perf_counter()

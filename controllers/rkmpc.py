@@ -513,7 +513,7 @@ class RobustKoopmanMPC(KoopmanMPC):
     def _problems(self) -> list:
         return [lp.problem for lp in self.layers_.values()]
 
-    def _solver_for(self, problem):
+    def solver_for(self, problem):
         """``qp_solver`` for the layers that are QPs (no cone), ``solver`` for the others."""
         key = id(problem)   # the layers' problems live as long as the cache (both rebuilt by _build)
         if key not in self._solver_cache:   # is_qp walks the expression tree: once per problem

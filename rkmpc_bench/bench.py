@@ -178,7 +178,7 @@ def _is_robust(controller) -> bool:
 
 def _solver_of(controller, problem) -> tuple[str, dict]:
     """The ``(solver, options)`` a controller uses for one of its CVXPY problems (its settings' name and options)."""
-    pick = getattr(controller, "_solver_for", None)
+    pick = getattr(controller, "solver_for", None)
     settings = pick(problem) if pick is not None else controller.solver
     return settings.name, settings.options
 

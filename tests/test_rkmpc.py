@@ -425,7 +425,7 @@ def test_qp_layers_use_the_qp_solver():
         for layer in ctrl.layers_:
             data, _ = ctrl.layer_data(layer)
             out[layer] = ctrl._layer_settings(isinstance(data, QPData)).name
-            assert ctrl._solver_for(ctrl.layers_[layer].problem).name == out[layer]   # the CVXPY path's pick
+            assert ctrl.solver_for(ctrl.layers_[layer].problem).name == out[layer]   # the CVXPY path's pick
         return out
 
     assert solvers_of(lip) == {"": "CLARABEL", "nominal": "DAQP", "soft": "DAQP"}
