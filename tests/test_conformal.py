@@ -175,6 +175,22 @@ def test_response_shape_is_cumulative_gain():
     np.testing.assert_allclose(sigma, [[1.0, 1.5, 1.75]])
 
 
+def test_rkmpc_online_level_widens_only_by_default(tiny_config, tmp_path):
+    """In closed loop the default level never exceeds alpha; ACI as published (aci_narrowing) lets it rise."""
+    tiny_config["controllers"] = [{"name": "rkmpc"},
+                                  {"name": "rkmpc", "label": "narrowing", "params": {"aci_narrowing": True}}]
+    tiny_config["episode_steps"] = 40
+    res = run_experiment(parse_experiment(tiny_config), output_dir=tmp_path, progress=False, certify=False)
+    ep = res.episodes
+    assert (ep["error"].fillna("") == "").all()
+    assert np.allclose(ep["aci_gamma"], 0.05 / 0.95)        # aci_gamma: auto
+    assert (ep["aci_updates"] > 0).all()
+    default, narrowing = ep[ep.controller == "rkmpc"], ep[ep.controller == "narrowing"]
+    assert (default["alpha_final"] <= 0.05 + 1e-12).all()
+    covered = narrowing[narrowing["aci_miss_rate"] == 0]      # case 2: no segment missed
+    assert len(covered) and (covered["alpha_final"] > 0.05).all()
+
+
 def test_conformal_rkmpc_backoffs_are_the_threshold_times_the_shape(tiny_config, tmp_path):
     tiny_config["controllers"] = [{"name": "rkmpc", "label": "conformal",
                                    "params": {"tube": "conformal", "conformal_shape": "response"}}]
