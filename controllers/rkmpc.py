@@ -184,6 +184,7 @@ import numpy as np
 
 from rkmpc_bench.koopman import free_response, prediction_matrix, steady_state
 from rkmpc_bench.online import ONLINE_MODES, RIDGE_RULES, OnlineData
+from rkmpc_bench.validation import nonnegative_scalar
 
 from .base import StepStats
 from .distance import DISTANCES
@@ -383,15 +384,11 @@ class RobustKoopmanMPC(KoopmanMPC):
             raise ValueError(f"tube: expected one of {list(TUBES)}, got {tube!r}")
         if not (isinstance(alpha, (int, float)) and not isinstance(alpha, bool) and 0 < alpha < 1):
             raise ValueError(f"alpha: expected a miscoverage level in (0, 1), got {alpha!r}")
-        if not (aci_gamma == "auto" or (isinstance(aci_gamma, (int, float)) and not isinstance(aci_gamma, bool)
-                                        and np.isfinite(aci_gamma) and aci_gamma >= 0)):
-            raise ValueError(f"aci_gamma: expected 'auto' or a nonnegative step size, got {aci_gamma!r}")
-        if not (isinstance(aci_tracking, (int, float)) and not isinstance(aci_tracking, bool)
-                and np.isfinite(aci_tracking) and aci_tracking >= 0):
-            raise ValueError(f"aci_tracking: expected a nonnegative step, got {aci_tracking!r}")
         self.tube, self.alpha = tube, float(alpha)
-        self.aci_gamma = aci_gamma if aci_gamma == "auto" else float(aci_gamma)
-        self.aci_tracking = float(aci_tracking)
+        if isinstance(aci_gamma, str) and aci_gamma != "auto":
+            raise ValueError(f"aci_gamma: expected 'auto' or a nonnegative number, got {aci_gamma!r}")
+        self.aci_gamma = aci_gamma if aci_gamma == "auto" else nonnegative_scalar(aci_gamma, "aci_gamma")
+        self.aci_tracking = nonnegative_scalar(aci_tracking, "aci_tracking")
         if not isinstance(aci_narrowing, bool):
             raise ValueError(f"aci_narrowing: expected true or false, got {aci_narrowing!r}")
         self.aci_narrowing = aci_narrowing
