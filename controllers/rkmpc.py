@@ -202,6 +202,10 @@ FALLBACK_LAYERS = ("", "tube-prefix", "soft-tube", "nominal", "shifted-tube", "s
 #: The layers that have no problem of their own (nothing is solved for them).
 UNSOLVED_LAYERS = ("shifted-tube",)
 
+#: What ``_solve`` puts in ``StepStats.fallback`` to ask ``_fallback`` for the declared safe input (item 8);
+#: ``_fallback`` returns the kind applied (``safe-policy`` or ``safe-default``), which replaces it.
+SAFE_REQUEST = "safe"
+
 #: The default order of the slack layers per tube (item 7): the tube-prefix layer was measured with the calibrated tube.
 DEFAULT_FALLBACK = {"conformal": ("tube-prefix", "nominal", "shifted-tube", "soft"), "lipschitz": ("nominal", "soft")}
 
@@ -784,10 +788,10 @@ class RobustKoopmanMPC(KoopmanMPC):
             # item 8: the model fails the held-out skill test: no layer of it acts, the task's safe input does
             if conformal:
                 self._start_segment(psi)
-            self._force_safe = True
             self._forget_plan()
             self._last_S = None
-            return None, StepStats(0.0, "untrusted_model", extra={"certified": False, "robust": False})
+            return None, StepStats(0.0, "untrusted_model", fallback=SAFE_REQUEST,
+                                   extra={"certified": False, "robust": False})
         if conformal:
             # the offset-free predictor of the calibration (conformal module): eps^sur = d_t at every step
             assign(self.eps_sur_, np.tile(self.offset_[:, None], (1, self.horizon)))
@@ -820,8 +824,7 @@ class RobustKoopmanMPC(KoopmanMPC):
             if layer == "shifted-tube":
                 if self._shifted_keeps_tube(psi):
                     # the base class's shifted fallback applies the plan; only its name is this layer's
-                    self._take_shifted = True
-                    return self._no_plan(psi, t_total, status0 or "infeasible")
+                    return self._no_plan(psi, t_total, status0 or "infeasible", fallback="shifted-tube")
                 continue
             lp = self.layers_[layer]
             if layer in certified:          # no solve: infeasible by the certificate of _tube_infeasible
@@ -887,21 +890,21 @@ class RobustKoopmanMPC(KoopmanMPC):
         if layer != "" and self.untrusted == "safe-default" and not self._one_step_safe(psi, U, S):
             # item 8: no certified layer, and the one-step tube cannot keep the next state safe under the
             # untightened layer's input: that layer trusts a model the tube does not back; apply the safe input
-            self._force_safe = True
             self._last_S = None
             self._forget_plan()   # the applied input is not the plan's: no one-step coverage sample
             stats.planned_states = stats.backoffs = None
+            stats.fallback = SAFE_REQUEST
             return None, stats
         return U, stats
 
-    def _no_plan(self, psi, t_total: float, status: str) -> tuple[None, StepStats]:
-        """No layer's plan acts at this step (a base-class fallback does): its bookkeeping and stats."""
+    def _no_plan(self, psi, t_total: float, status: str, fallback: str = "") -> tuple[None, StepStats]:
+        """No layer's plan acts at this step (a fallback does, ``fallback`` if named): its bookkeeping and stats."""
         self._last_S = None
         self._forget_plan()
         self._answered = None
         if self.tube == "conformal":
             self._start_segment(psi)
-        return None, StepStats(t_total, status, extra={"certified": False, "robust": False})
+        return None, StepStats(t_total, status, fallback=fallback, extra={"certified": False, "robust": False})
 
     def _forget_plan(self) -> None:
         """No plan of the Lipschitz tube acts at this step: no one-step coverage sample at the next transition."""
@@ -1082,21 +1085,21 @@ class RobustKoopmanMPC(KoopmanMPC):
             self.safe_policy_.reset(np.asarray(obs, dtype=float), task)
 
     def _fallback(self, psi, stats):
-        """The base fallbacks, except after item 8's refusal: the declared safe input.
+        """The fallback that ``_solve`` named in ``stats.fallback``, else the base class's.
 
-        The data-collection policy's action (``safe-policy``) when there is
+        After item 8's refusal (:data:`SAFE_REQUEST`) the declared safe input:
+        the data-collection policy's action (``safe-policy``) when there is
         one (``safe_default="auto"``), else the input set's centre
-        (``safe-default``).
+        (``safe-default``). After the ``shifted-tube`` layer's test passed, the
+        base class's shifted plan under that layer's name.
         """
-        if getattr(self, "_force_safe", False):
-            self._force_safe = False
+        if stats.fallback == SAFE_REQUEST:
             self.plan_ = None
             if self.safe_policy_ is not None:
                 x = psi[: self.model_.C_.shape[0]]   # the measured state: the current block of the lifted state
                 return np.asarray(self.safe_policy_.act(x), dtype=float), "safe-policy"
             return self.u_default_, "safe-default"
-        if getattr(self, "_take_shifted", False):   # the shifted-tube layer answered (its test passed in _solve)
-            self._take_shifted = False
+        if stats.fallback == "shifted-tube":   # the shifted-tube layer answered (its test passed in _solve)
             u, _ = super()._fallback(psi, stats)
             return u, "shifted-tube"
         return super()._fallback(psi, stats)
