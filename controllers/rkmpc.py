@@ -129,7 +129,11 @@ What differs from RK-MPC as printed (``rkmpc-paper``), and why:
    (default) ``Gamma_{i,k} = c_hat sum_{j<k} G_{i,k-1-j} (delta0 + s_j)``
    grows with the plan's scaled distance ``s_j`` to the point where the
    disturbance estimate was measured; ``"response"`` gives every plan
-   ``c_hat sigma_{i,k}``. Every layer is a QP. Steps whose robust layer acted
+   ``c_hat sigma_{i,k}``. Every layer is a QP. The update after a step
+   (``observe``) makes the robust layer's matrix for the refreshed model and
+   threshold, and its solver's factorisation of it (DAQP:
+   :meth:`~.solvers.Solver.prepare`), so the act only passes the step's right
+   sides and gradient to the solver. Steps whose robust layer acted
    with a calibrated tube are ``certified`` (not an episode's first step under
    the incremental shape: no residual has been realised yet). Measured
    against the Lipschitz tube (``tube="lipschitz"``, the default until then)
@@ -282,8 +286,10 @@ class RobustKoopmanMPC(KoopmanMPC):
         is a QP (no second-order cone: the ``nominal`` and ``soft`` layers),
         default ``"DAQP"`` (a dense dual active-set solver, 15-120x faster
         than Clarabel on those layers here, same optima to solver tolerance;
-        ``eta_prox`` 1e-10 unless its options say otherwise); ``None`` or the
-        same name as ``solver``: ``solver`` for every layer.
+        ``eta_prox`` 1e-10 unless its options say otherwise; with ``reuse:
+        true`` one DAQP model per layer is updated in place and warm-started
+        from the last working set, :class:`~.solvers.DAQPSolver`); ``None`` or
+        the same name as ``solver``: ``solver`` for every layer.
     formulation : {"numeric", "cvxpy", "sparse", "condensed"}
         ``"numeric"`` (default) emits each layer's condensed problem from numpy
         (:meth:`layer_data`; the surrogate states eliminated, ``vec(S) = free +
@@ -755,8 +761,13 @@ class RobustKoopmanMPC(KoopmanMPC):
         elif self.offset_free:
             self._update_steady_state()
         if self.numeric and self.tube == "conformal":
-            # the robust layer's matrix for the refreshed model and threshold, here rather than in the next act
-            self.tube_layers_.prepare("", self._layer_numbers())
+            # the robust layer's matrix for the refreshed model and threshold, here rather than in the next act,
+            # and its solver's factorisation of it (DAQP: Solver.prepare; the act then passes the right sides)
+            nums = self._layer_numbers()
+            self.tube_layers_.prepare("", nums)
+            solver = self._numeric_solvers.get("")
+            if solver is not None:
+                solver.prepare(self.tube_layers_.data("", nums)[0])
 
     def _reference_trajectory(self, psi) -> tuple[np.ndarray, np.ndarray]:
         """``(Psi (N, T), U (m, T))``: the lifted states and inputs near which the Lipschitz tube's data points are chosen.

@@ -28,9 +28,16 @@ Solvers, and what their reported time includes
 ``DAQP`` (dense dual active set, QPs only)
     ``daqp.solve(H, f, A, bupper, blower, sense, **options)``; simple bounds
     are passed as DAQP's simple bounds, equality rows with ``sense = 5``.
-    Time: ``setup_time + solve_time`` of DAQP's ``info`` (DAQP factorises at
-    every call). DAQP has no in-place update: it copies the dense data each
-    call. The objective is computed from ``x`` (with a singular ``H`` DAQP's
+    Time: ``setup_time + solve_time`` of DAQP's ``info`` (the setup
+    factorises ``H`` and forms ``A R^-1`` at every call). :meth:`Solver.prepare`
+    (DAQP's only) sets a ``daqp.Model`` up with the matrices of the next
+    solve in the controller's update; that solve then passes only the new
+    gradient and bounds (``Model.update``) and starts from an empty working
+    set, as ``daqp.solve`` does. Its time: the wall time of that update plus
+    DAQP's ``solve_time``; the setup is in :attr:`DAQPSolver.prepare_time_s`
+    and in the update's time. With ``reuse`` the one model is updated in place
+    at every solve and, with ``warm_start``, starts from the last working set.
+    The objective is computed from ``x`` (with a singular ``H`` DAQP's
     ``fval`` is that of its proximal subproblem).
 ``OSQP`` (ADMM, QPs only)
     One ``osqp.OSQP`` object per solver: ``setup`` at the first solve, then
@@ -69,6 +76,8 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
+
+import time
 
 import numpy as np
 import scipy.sparse as sp
@@ -235,9 +244,11 @@ class SolverSettings:
     warm_start : bool
         OSQP: start from the last solution or from what was given to
         :meth:`OSQPSolver.warm_start` (default); ``False``: from zero.
+        DAQP with ``reuse``: start from the last solve's working set.
     reuse : bool
         Clarabel: keep one solver and update it in place (module docstring
-        on what its time then includes); default ``False``.
+        on what its time then includes); DAQP: keep one ``daqp.Model``
+        for every solve (:class:`DAQPSolver`); default ``False``.
     """
 
     name: str = "DAQP"
@@ -313,6 +324,14 @@ class Solver:
         """
         return False
 
+    def prepare(self, data) -> None:
+        """Set up what depends only on ``data``'s matrices now (DAQP's factorisation); others do nothing.
+
+        A controller calls it in its update, after the step, with the problem
+        its next act will solve with new right sides; ``data``'s vectors are
+        placeholders.
+        """
+
     def solve(self, data) -> SolveResult:
         try:
             res = self._solve(data)
@@ -344,11 +363,34 @@ def _objective(P, q, c0, x) -> float:
 
 
 class DAQPSolver(Solver):
-    """DAQP through ``daqp.solve`` (module docstring)."""
+    """DAQP through ``daqp.solve``, or through a kept ``daqp.Model`` (module docstring).
 
-    def _solve(self, data) -> SolveResult:
-        import daqp
+    ``reuse=False`` (default): a solve is that of ``daqp.solve`` on the data,
+    except right after :meth:`prepare` was given the same ``H``, ``A`` and
+    row kinds: then the model set up there takes only the new gradient and
+    bounds (``Model.update``) and solves from an empty working set, so the
+    act skips the factorisation (``H = R'R``, ``M = A R^-1``). A prepared
+    model serves one solve; :attr:`keeps_state` is False.
+    ``reuse=True``: every solve goes through the one model, updated in
+    place (``H`` and ``A`` only when they differ from the ones it holds),
+    and with ``warm_start`` it starts from the last solve's working set.
+    """
 
+    def __init__(self, settings: SolverSettings):
+        super().__init__(settings)
+        self._model = None
+        self._held = None       # copies of (H, A, sense) the model was set up or updated with
+        self._fresh = False     # reuse=False: the model was prepared and has not solved since
+        self.prepare_time_s = 0.0
+
+    @property
+    def keeps_state(self) -> bool:
+        """With ``reuse``: the kept model (its working set, matrices updated in place, not set up anew)."""
+        return bool(self.settings.reuse)
+
+    @staticmethod
+    def _parts(data) -> tuple:
+        """``(H, f, A, upper, lower, sense)`` in DAQP's form: simple bounds first, equality rows ``sense = 5``."""
         if not isinstance(data, QPData):
             raise TypeError("DAQP solves QPs only (QPData)")
         n = data.n
@@ -361,17 +403,88 @@ class DAQPSolver(Solver):
             ub = np.full(n, np.inf) if data.ub is None else np.asarray(data.ub, dtype=float)
             upper, lower = np.concatenate([ub, upper]), np.concatenate([lb, lower])
             sense = np.concatenate([np.zeros(n, dtype=np.intc), sense])
-        H = np.ascontiguousarray(data.H, dtype=float)
-        f = np.ascontiguousarray(data.f, dtype=float)
-        x, _, flag, info = daqp.solve(H, f, A, np.ascontiguousarray(upper), np.ascontiguousarray(lower), sense,
-                                      **self.settings.options)
+        return (np.ascontiguousarray(data.H, dtype=float), np.ascontiguousarray(data.f, dtype=float), A,
+                np.ascontiguousarray(upper), np.ascontiguousarray(lower), sense)
+
+    def _holds(self, H, A, sense) -> bool:
+        """Whether the model holds exactly these ``H``, ``A`` and row kinds."""
+        return self._fits(A, sense) and np.array_equal(self._held[0], H) and np.array_equal(self._held[1], A)
+
+    def _fits(self, A, sense) -> bool:
+        """Whether the model's sizes and row kinds are these (so ``Model.update`` can take the new matrices)."""
+        held = self._held
+        return held is not None and held[1].shape == A.shape and np.array_equal(held[2], sense)
+
+    def _setup(self, H, f, A, upper, lower, sense) -> None:
+        """A new model set up with these data (none if DAQP's setup fails: the solve then takes ``daqp.solve``)."""
+        import daqp
+
+        model = daqp.Model()
+        model.settings = dict(self.settings.options)
+        flag, _ = model.setup(H, f, A, upper, lower, sense)
+        if flag < 0:
+            self._model, self._held = None, None
+        else:
+            self._model, self._held = model, (H.copy(), A.copy(), sense.copy())
+
+    def _take(self, H, f, A, upper, lower, sense) -> str:
+        """Make the model hold ``H`` and ``A``: kept, updated in place (``reuse``, same sizes) or set up anew."""
+        if self._holds(H, A, sense):
+            return "kept"
+        if self.settings.reuse and self._fits(A, sense):
+            self._model.update(H=H, A=A)          # the working set is kept (the warm start)
+            self._held = (H.copy(), A.copy(), sense.copy())
+            return "updated"
+        self._setup(H, f, A, upper, lower, sense)
+        return "setup"
+
+    def prepare(self, data) -> None:
+        """Factorise ``data``'s ``H`` and ``A`` now, before the solve that needs them.
+
+        For a controller's update (after the step): its next :meth:`solve`
+        with the same ``H``, ``A`` and row kinds then only takes the new
+        gradient and bounds. ``data``'s gradient and bounds are placeholders
+        (any finite numbers). Without ``reuse`` the model is set up anew, so
+        that solve starts as ``daqp.solve`` does. The time is in
+        :attr:`prepare_time_s`.
+        """
+        t0 = time.perf_counter()
+        H, f, A, upper, lower, sense = self._parts(data)
+        if self.settings.reuse:
+            self._take(H, f, A, upper, lower, sense)
+        else:
+            self._setup(H, f, A, upper, lower, sense)
+        self._fresh = self._model is not None
+        self.prepare_time_s = time.perf_counter() - t0
+
+    def _solve(self, data) -> SolveResult:
+        import daqp
+
+        H, f, A, upper, lower, sense = self._parts(data)
+        reuse = self.settings.reuse
+        prepared, self._fresh = self._fresh, False
+        if reuse or (prepared and self._holds(H, A, sense)):
+            t0 = time.perf_counter()
+            path = "prepared" if prepared and self._holds(H, A, sense) else self._take(H, f, A, upper, lower, sense)
+            if self._model is not None:
+                warm = reuse and self.settings.warm_start
+                flag = self._model.update(f=f, bupper=upper, blower=lower, **({} if warm else {"sense": sense}))
+                t_update = time.perf_counter() - t0
+                if flag >= 0:
+                    x, _, flag, info = self._model.solve()
+                    return self._result(H, f, data.c0, x, flag, info, t_update, path)
+            self._model, self._held = None, None
+        x, _, flag, info = daqp.solve(H, f, A, upper, lower, sense, **self.settings.options)
+        return self._result(H, f, data.c0, x, flag, info, float(info["setup_time"]), "solve")
+
+    @staticmethod
+    def _result(H, f, c0, x, flag, info, t_setup: float, path: str) -> SolveResult:
         status = _DAQP_STATUS.get(int(flag), SOLVER_ERROR)
-        t = float(info["setup_time"]) + float(info["solve_time"])
         x = np.array(x, dtype=float) if status in SOLVED_STATUSES else None
-        obj = _objective(H, f, data.c0, x) if x is not None else float("nan")
-        return SolveResult(status, x, obj, t, {"setup_time": float(info["setup_time"]),
-                                               "solve_time": float(info["solve_time"]),
-                                               "iterations": int(info["iterations"])})
+        obj = _objective(H, f, c0, x) if x is not None else float("nan")
+        return SolveResult(status, x, obj, t_setup + float(info["solve_time"]),
+                           {"setup_time": t_setup, "solve_time": float(info["solve_time"]),
+                            "iterations": int(info["iterations"]), "path": path})
 
 
 class _Pattern:

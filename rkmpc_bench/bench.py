@@ -87,11 +87,13 @@ GOALS = {
 
 #: Controllers added to a config's list unless it has them (label, name, params): problem (7) with DAQP
 #: (a dense active-set QP solver) beside the config's ECOS, and the QP variant of rkmpc with OSQP
-#: (warm-started, as the speed issue asks) and with DAQP.
+#: (warm-started, as the speed issue asks) and with DAQP, and rkmpc with its DAQP models kept and warm-started.
 EXTRA_CONTROLLERS = (
     ("nominal-kmpc-daqp", "nominal-kmpc", {"solver": "DAQP"}),
     ("rkmpc-qp", "rkmpc-qp", {"solver": "OSQP"}),
     ("rkmpc-qp-daqp", "rkmpc-qp", {"solver": "DAQP"}),
+    # rkmpc with one DAQP model per layer, updated in place and warm-started from the last working set
+    ("rkmpc-warm", "rkmpc", {"qp_solver": {"name": "DAQP", "reuse": True}}),
 )
 
 

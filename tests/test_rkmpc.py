@@ -500,6 +500,43 @@ def test_observe_then_act_gives_the_inputs_of_act_alone(tube):
         c.act(obs + 0.1)
 
 
+def test_robust_layer_is_factorised_in_the_update_and_solved_in_the_act(monkeypatch):
+    """``observe`` sets the robust layer's DAQP model up with its matrix (``Solver.prepare``), so the act's solve
+    only passes the right sides ('prepared'); the inputs and layers are those of solves set up in the act
+    (prepare a no-op; bit for bit on the suite's reduced checks, here to 1e-9). With ``reuse`` (one model, warm
+    started) the same layers act and the inputs agree to DAQP's tolerance."""
+    from rkmpc_bench.controllers.solvers import DAQPSolver, Solver
+
+    env, ds, x0, tgt = _duffing(2)
+
+    def loop(**kw):
+        c = RobustKoopmanMPC(**kw).fit(ds)
+        paths = []
+        c.on_solve = lambda key, settings, res, wall: paths.append((key, res.info.get("path")))
+        obs, _ = env.reset(options={"initial_state": x0, "target": tgt})
+        c.reset(obs, env.unwrapped.task)
+        us, layers = [], []
+        for t in range(20):
+            if t:
+                c.observe(obs)
+            u = c.act(obs)
+            us.append(np.array(u))
+            layers.append(c.last_stats.fallback)
+            obs, *_ = env.step(u)
+        return np.array(us), layers, paths
+
+    us, layers, paths = loop()
+    robust = [p for key, p in paths if key == ""]
+    assert robust[0] == "solve" and robust[1:] and all(p == "prepared" for p in robust[1:])
+    warm_us, warm_layers, warm_paths = loop(qp_solver={"name": "DAQP", "reuse": True})
+    assert warm_layers == layers and "prepared" in {p for key, p in warm_paths if key == ""}
+    np.testing.assert_allclose(warm_us, us, rtol=0, atol=1e-6)
+    monkeypatch.setattr(DAQPSolver, "prepare", Solver.prepare)
+    cold_us, cold_layers, cold_paths = loop()
+    assert cold_layers == layers and all(p == "solve" for _, p in cold_paths)
+    np.testing.assert_allclose(cold_us, us, rtol=0, atol=1e-9)
+
+
 def test_shifted_tube_layer_keeps_the_previous_plan_while_its_next_state_keeps_the_tube():
     """Item 7's ``shifted-tube``: with neither the tube nor the untightened constraints feasible under the model,
     the previous plan's next input acts if the one-step tube keeps its next state safe; else ``soft`` answers."""

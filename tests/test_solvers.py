@@ -130,6 +130,70 @@ def test_ecos_reuses_its_matrices_only_while_they_are_unchanged():
         assert np.allclose(a.x, x_ref, atol=2e-5)
 
 
+def _singular_qp(rng, n_u=6, n_s=3, m=14):
+    """A QP shaped like the calibrated tube's robust layer: a quadratic cost on ``u``, none on ``s >= 0``."""
+    M = rng.normal(size=(n_u, n_u))
+    H = np.zeros((n_u + n_s, n_u + n_s))
+    H[:n_u, :n_u] = M @ M.T + 0.1 * np.eye(n_u)
+    A = rng.normal(size=(m, n_u + n_s))
+    u = rng.uniform(0.1, 1.0, m)
+    lb = np.concatenate([np.full(n_u, -2.0), np.zeros(n_s)])
+    return QPData(H, np.concatenate([rng.normal(size=n_u), 0.01 * np.ones(n_s)]), A, np.full(m, -np.inf), u,
+                  lb, np.full(n_u + n_s, 5.0))
+
+
+@pytest.mark.parametrize("make", [_random_qp, _singular_qp])
+def test_daqp_prepared_model_serves_the_next_solve_as_a_fresh_solve(make):
+    """``prepare`` sets a model up with a problem's matrices (placeholder vectors); the next solve with the same
+    matrices passes only its gradient and bounds and gives a fresh ``daqp.solve``'s answer. A prepared model serves
+    one solve, and other matrices are solved afresh."""
+    from dataclasses import replace
+
+    rng = np.random.default_rng(8)
+    opts = {"eta_prox": 1e-10}
+    qp = make(rng)
+    step = replace(qp, f=qp.f + 0.3 * rng.normal(size=qp.n), u=qp.u + 0.2 * ~np.isfinite(qp.l))   # same equalities
+    s = make_solver(SolverSettings("DAQP", opts))
+    assert not s.keeps_state
+    s.prepare(qp)
+    assert s.prepare_time_s > 0
+    a, b = s.solve(step), make_solver(SolverSettings("DAQP", opts)).solve(step)
+    assert a.info["path"] == "prepared" and b.info["path"] == "solve"
+    assert a.status == b.status == "optimal"
+    np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-9)
+    assert s.solve(step).info["path"] == "solve"                         # one solve per prepare
+    s.prepare(qp)
+    other = replace(step, A=step.A + 0.1)
+    res = s.solve(other)
+    assert res.info["path"] == "solve" and np.allclose(res.x, _cvxpy_qp(other)[0], atol=2e-5)
+
+
+def test_daqp_reuse_updates_one_model_in_place_and_warm_starts():
+    """With ``reuse`` one model follows a sequence of problems (new vectors, new matrices, a new size) and gives
+    CVXPY's answers; with ``warm_start`` a re-solve from the last working set needs no more iterations."""
+    from dataclasses import replace
+
+    rng = np.random.default_rng(9)
+    base = _random_qp(rng)
+    ineq = ~np.isfinite(base.l)
+    seq = [base, replace(base, u=base.u + 0.05 * ineq, f=base.f[::-1].copy()),        # the same equality rows
+           replace(base, A=base.A + 0.1 * rng.normal(size=base.A.shape)),
+           replace(base, H=base.H + np.eye(base.n)), _random_qp(rng, n=4, m=5, eq=1)]
+    paths = []
+    for warm in (True, False):
+        s = make_solver(SolverSettings("DAQP", reuse=True, warm_start=warm))
+        assert s.keeps_state
+        for qp in seq:
+            res = s.solve(qp)
+            paths.append(res.info["path"])
+            assert res.status == "optimal"
+            np.testing.assert_allclose(res.x, _cvxpy_qp(qp)[0], atol=2e-5)
+    assert paths[:5] == ["setup", "kept", "updated", "updated", "setup"]
+    s = make_solver(SolverSettings("DAQP", reuse=True))
+    cold = s.solve(base).info["iterations"]
+    assert s.solve(replace(base, f=base.f + 1e-6)).info["iterations"] <= cold
+
+
 def test_settings_parse_names_the_field():
     """A controller's ``solver`` / ``qp_solver``: a name, a mapping or the settings object; bad input names the field."""
     assert SolverSettings.parse("clarabel") == SolverSettings("CLARABEL")
