@@ -427,9 +427,12 @@ class DAQPSolver(Solver):
         else:
             self._model, self._held = model, (H.copy(), A.copy(), sense.copy())
 
-    def _take(self, H, f, A, upper, lower, sense) -> str:
-        """Make the model hold ``H`` and ``A``: kept, updated in place (``reuse``, same sizes) or set up anew."""
-        if self._holds(H, A, sense):
+    def _take(self, H, f, A, upper, lower, sense, holds: bool | None = None) -> str:
+        """Make the model hold ``H`` and ``A``: kept, updated in place (``reuse``, same sizes) or set up anew.
+
+        ``holds``: whether it holds them already, when the caller has compared them (one comparison per solve).
+        """
+        if self._holds(H, A, sense) if holds is None else holds:
             return "kept"
         if self.settings.reuse and self._fits(A, sense):
             self._model.update(H=H, A=A)          # the working set is kept (the warm start)
@@ -463,9 +466,10 @@ class DAQPSolver(Solver):
         H, f, A, upper, lower, sense = self._parts(data)
         reuse = self.settings.reuse
         prepared, self._fresh = self._fresh, False
-        if reuse or (prepared and self._holds(H, A, sense)):
+        holds = (reuse or prepared) and self._holds(H, A, sense)
+        if reuse or (prepared and holds):
             t0 = time.perf_counter()
-            path = "prepared" if prepared and self._holds(H, A, sense) else self._take(H, f, A, upper, lower, sense)
+            path = "prepared" if prepared and holds else self._take(H, f, A, upper, lower, sense, holds)
             if self._model is not None:
                 warm = reuse and self.settings.warm_start
                 flag = self._model.update(f=f, bupper=upper, blower=lower, **({} if warm else {"sense": sense}))
