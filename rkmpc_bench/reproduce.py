@@ -15,9 +15,10 @@ Two entries are scripts, not CLI commands: the quadrotor model check
 (``benchmarks/bench_quadrotor_model.py``) and the vector-env speed
 benchmark; the CLI start-up figures (``results/bench/cli_startup.txt``)
 come from an external timing tool and are not regenerated here, and
-``results/bench/side_by_side/`` compares two checkouts of the code (one
-before a change, in its own worktree and environment, and one after), which
-one checkout cannot regenerate: its ``run.sh`` takes both and says how.
+the folders of ``results/bench/`` with a ``run.sh`` (``side_by_side/``,
+``prepared_daqp/``) compare two checkouts of the code (one before a change,
+in its own worktree and environment, and one after), which one checkout
+cannot regenerate: each ``run.sh`` takes both and says how.
 """
 from __future__ import annotations
 

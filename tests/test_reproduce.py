@@ -21,8 +21,8 @@ def _committed_targets() -> set[str]:
     for f in files:
         parts = Path(f).parts
         if parts[1] == "bench":
-            if len(parts) > 3 and parts[2] == "side_by_side":
-                continue   # two checkouts of the code compared by its own run.sh (reproduce's docstring)
+            if len(parts) > 3 and (ROOT / "results" / "bench" / parts[2] / "run.sh").exists():
+                continue   # two checkouts of the code compared by the folder's own run.sh (reproduce's docstring)
             if f.endswith(".csv"):
                 out.add(f)
         elif parts[1] in ("paper", "conformal_variants"):
