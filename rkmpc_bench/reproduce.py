@@ -66,6 +66,8 @@ REFERENCE: tuple[Entry, ...] = (
           (_run("conformal_variants_quadrotor", "results/conformal_variants/quadrotor"),)),
     Entry("results/lipschitz_ablations", (_run("lipschitz_ablations", "results/lipschitz_ablations"),)),
     Entry("results/qp_variants", (_run("qp_variants", "results/qp_variants"),)),
+    Entry("results/daqp_warm", (_run("daqp_warm", "results/daqp_warm/duffing"),
+                                _run("daqp_warm_quadrotor", "results/daqp_warm/quadrotor"))),
     Entry("results/quadrotor_unseen_seeds", (_run("quadrotor_unseen_seeds", "results/quadrotor_unseen_seeds"),)),
     Entry("results/quadrotor_model", (("python", "benchmarks/bench_quadrotor_model.py"),)),
     Entry("results/bench/vector_env.txt", (("python", "benchmarks/bench_vector_env.py"),)),

@@ -1,0 +1,27 @@
+# rkmpc's DAQP models kept and warm-started (qp_solver reuse: true, the bench's rkmpc-warm)
+# against the default (a model set up in the update, solved from an empty working set), in
+# closed loop on the stress scenarios of duffing_stress.yaml, seeds 0..19, everything else as
+# there. Warm starts change the plans only within DAQP's tolerance; this run says whether the
+# closed loops, their violations, reach and certified steps change with them.
+#
+#   rkmpc-bench run daqp_warm -o results/daqp_warm/duffing
+name: daqp_warm
+env: {id: rkmpc_bench/Duffing-v0}
+episode_steps: 80
+reach_tol: 0.05
+margin_tol: 0.05
+seeds: {range: [0, 20]}
+data: {trajectories: 5, steps: 6}
+controller_defaults: {d_x: 3, d_u: 3, horizon: 10, Q: [1.0, 1.0], R: 0.01}
+scenarios:
+  - {name: momentum_up, initial_state: [-0.5, 0.7], target: [0.6, 0.0]}
+  - {name: plunge, initial_state: [-2.2, -1.8], target: [-1.5, 0.0]}
+  - {name: target_near, initial_state: [-1.0, 0.0], target: [0.7, 0.0]}
+  - {name: weak_actuator, initial_state: [-0.5, -2.0], target: [0.0, 0.0], env_kwargs: {max_force: 2.0}}
+  - {name: tight_box, initial_state: [0.0, 0.0], target: [-1.0, 0.0],
+     env_kwargs: {state_lower: [-3.0, -0.4], state_upper: [0.75, 0.4]}}
+  - random: {count: 5, seed: 2026, prefix: random, initial_lower: [-1.8, -1.0], initial_upper: [0.5, 0.6],
+             target_lower: [-1.5, 0.0], target_upper: [0.5, 0.0]}
+controllers:
+  - {name: rkmpc}
+  - {name: rkmpc, label: rkmpc-warm, params: {qp_solver: {name: DAQP, reuse: true}}}

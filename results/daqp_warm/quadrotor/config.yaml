@@ -1,0 +1,156 @@
+name: daqp_warm_quadrotor
+env:
+  id: rkmpc_bench/Quadrotor-v0
+  kwargs: {}
+scenarios:
+- name: waypoint
+  initial_state:
+  - 0.0
+  - 0.0
+  - 60.0
+  - 0.0
+  - 0.0
+  - 0.0
+  - 0.0
+  - 0.0
+  - 0.0
+  - 0.0
+  - 0.0
+  - 0.0
+  target:
+  - 5.0
+  - 5.0
+  - 70.0
+  - 0.0
+  - 0.0
+  - 0.0
+  - 0.0
+  - 0.0
+  - 0.0
+  - 0.0
+  - 0.0
+  - 0.0
+  env_kwargs: {}
+controllers:
+- name: rkmpc
+  label: rkmpc
+  params: {}
+  defaults:
+    d_x: 2
+    d_u: 2
+    horizon: 15
+    Q:
+    - 1.0
+    - 1.0
+    - 1.0
+    - 10.0
+    - 10.0
+    - 10.0
+    - 1.0
+    - 1.0
+    - 1.0
+    - 0.1
+    - 0.1
+    - 0.1
+    R: 0.1
+    relative:
+    - x
+    - y
+    - z
+    ridge: auto
+    solver:
+      name: CLARABEL
+      options:
+        max_iter: 50
+- name: rkmpc
+  label: rkmpc-warm
+  params:
+    qp_solver:
+      name: DAQP
+      reuse: true
+  defaults:
+    d_x: 2
+    d_u: 2
+    horizon: 15
+    Q:
+    - 1.0
+    - 1.0
+    - 1.0
+    - 10.0
+    - 10.0
+    - 10.0
+    - 1.0
+    - 1.0
+    - 1.0
+    - 0.1
+    - 0.1
+    - 0.1
+    R: 0.1
+    relative:
+    - x
+    - y
+    - z
+    ridge: auto
+    solver:
+      name: CLARABEL
+      options:
+        max_iter: 50
+data:
+  trajectories: 1
+  steps: 300
+  action_scale: 1.0
+  policy:
+    controller: pid-hover
+    noise: 0.1
+episode_steps: 200
+seeds:
+- 0
+- 1
+- 2
+- 3
+- 4
+- 5
+- 6
+- 7
+- 8
+- 9
+- 200
+- 201
+- 202
+- 203
+- 204
+- 205
+- 206
+- 207
+- 208
+- 209
+reach_tol: 0.3
+violation_tol: 1.0e-06
+margin_tol: 0.05
+plan_steps:
+- 0
+- 10
+output: null
+cost:
+  Q:
+  - 1.0
+  - 1.0
+  - 1.0
+  - 10.0
+  - 10.0
+  - 10.0
+  - 1.0
+  - 1.0
+  - 1.0
+  - 0.1
+  - 0.1
+  - 0.1
+  R: 0.1
+tube_check_every: 1
+deadline_fraction: 0.1
+description: ''
+run:
+  kind: run
+  partial: false
+  episodes: 40
+  episodes_planned: 40
