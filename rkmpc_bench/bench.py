@@ -180,8 +180,7 @@ def _is_robust(controller) -> bool:
 
 def _solver_of(controller, problem) -> tuple[str, dict]:
     """The ``(solver, options)`` a controller uses for one of its CVXPY problems (its settings' name and options)."""
-    pick = getattr(controller, "solver_for", None)
-    settings = pick(problem) if pick is not None else controller.solver
+    settings = controller.solver_for(problem)   # only Koopman MPCs have on_solve, and each has solver_for
     return settings.name, settings.options
 
 
