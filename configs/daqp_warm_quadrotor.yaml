@@ -1,8 +1,9 @@
 # rkmpc's DAQP models kept and warm-started (qp_solver reuse: true, the bench's rkmpc-warm)
 # against the default, on the quadrotor waypoint task of quadrotor_waypoint_more_data.yaml
 # (everything as there), on its seeds 0..9 and on seeds 200..209 (those of
-# conformal_variants_quadrotor.yaml). The robust QP has 1,650 rows here; warm starts
-# take its solve from about 26 active-set iterations to 4-5 (README, solve times).
+# conformal_variants_quadrotor.yaml). The robust QP has 1,650 rows here, so a solve
+# from the last working set instead of an empty one is where warm starts pay
+# (README, solve times).
 #
 #   rkmpc-bench run daqp_warm_quadrotor -o results/daqp_warm/quadrotor
 name: daqp_warm_quadrotor
