@@ -482,12 +482,17 @@ class DAQPSolver(Solver):
         return self._result(H, f, data.c0, x, flag, info, float(info["setup_time"]), "solve")
 
     @staticmethod
-    def _result(H, f, c0, x, flag, info, t_setup: float, path: str) -> SolveResult:
+    def _result(H, f, c0, x, flag, info, t_before: float, path: str) -> SolveResult:
+        """The result; ``t_before`` is the time before DAQP's solve, kept as ``info["setup_time"]``.
+
+        That is ``daqp.solve``'s setup on the ``"solve"`` path, and on the model's paths the wall time
+        of making the model hold the data (``Model.update``, with a setup or a matrix update if needed).
+        """
         status = _DAQP_STATUS.get(int(flag), SOLVER_ERROR)
         x = np.array(x, dtype=float) if status in SOLVED_STATUSES else None
         obj = _objective(H, f, c0, x) if x is not None else float("nan")
-        return SolveResult(status, x, obj, t_setup + float(info["solve_time"]),
-                           {"setup_time": t_setup, "solve_time": float(info["solve_time"]),
+        return SolveResult(status, x, obj, t_before + float(info["solve_time"]),
+                           {"setup_time": t_before, "solve_time": float(info["solve_time"]),
                             "iterations": int(info["iterations"]), "path": path})
 
 
