@@ -103,6 +103,27 @@ Guarantees and what they rest on
   The same holds for the incremental shape, whose score is a fixed
   function of the segment (its predicted points, inputs and residuals): the
   choice of ``delta0`` and of the metric is made before the data are seen.
+* **Segment length (censoring).** A held-out segment is observed for ``K =
+  min(T, steps left in its fold)`` steps, and its score, the max over
+  ``k <= K``, is a lower bound of the score the same plan would have over
+  ``T`` steps. Pooling every length therefore biases ``c_hat`` low for the
+  object it must cover, a whole plan: on i.i.d. per-step ratios with lengths
+  1..10 in equal numbers the pooled 95 % quantile covers 91 % of 10-step
+  scores (tested), and on Van der Pol (10 x 20 samples, ``T = 20``, seeds
+  0-3) the 95 % quantile of all 190 scores was 0.0042-0.0072 against
+  0.0067-0.0136 for the empirical one of the 10 segments of 19 steps.
+  ``calibration="longest"`` (the default; ``"all"`` the behaviour before)
+  keeps the longest segments, as many as a finite ``1 - alpha`` quantile
+  needs (:func:`longest_segments`: every segment of length ``>= K*``, at
+  least ``ceil((1 - alpha) / alpha)`` of them), *if* their quantile is the
+  larger; else every segment. Both are estimates of the whole-plan quantile
+  that censoring can only bias low, so the larger is kept and the tube is
+  never narrower than with ``"all"``. The coverage statement above then
+  holds for segments of ``K*`` steps, the closest the data come to a plan;
+  beyond ``K*`` the shape extrapolates as before. Where every segment is
+  short and the quantile is the largest score anyway (Duffing, ``N_D = 30``
+  as 5 x 6: 25 scores, ``c_hat`` their maximum), a subset's quantile cannot
+  exceed it and nothing changes.
 * **Adaptive conformal inference (online).** :class:`AdaptiveConformal`
   (Gibbs and Candès 2021): after each segment whose ``T`` steps have been
   observed, ``alpha_{t+1} = alpha_t + gamma (alpha - err_t)`` with
@@ -175,7 +196,7 @@ import numpy as np
 
 __all__ = ["response_gains", "response_shape", "incremental_weights", "incremental_shape", "scaled_distance",
            "data_scale", "incremental_scores", "heldout_records", "segment_score", "heldout_segments", "calibration_scores", "empirical_shape",
-           "conformal_quantile", "AdaptiveConformal", "OnlineCalibration", "CalibratedTube", "CONFORMAL_SHAPES",
+           "conformal_quantile", "longest_segments", "CALIBRATION_SEGMENTS", "AdaptiveConformal", "OnlineCalibration", "CalibratedTube", "CONFORMAL_SHAPES",
            "prediction_skill"]
 
 #: At most this many calibration folds (refits) however many trajectories there are.
@@ -443,6 +464,28 @@ def empirical_shape(residuals: list, sigma: np.ndarray, q: float = 0.9) -> np.nd
     return out.reshape(n_rows, T)
 
 
+#: Which held-out segments calibrate the threshold: the longest ones (default) or every one (the behaviour before).
+CALIBRATION_SEGMENTS = ("longest", "all")
+
+
+def longest_segments(lengths, alpha: float) -> np.ndarray:
+    """Mask of the segments that calibrate under ``calibration="longest"`` (module docstring, segment length).
+
+    The longest segments, as many as a finite ``1 - alpha`` conformal
+    quantile needs: every segment of length ``>= K*``, with ``K*`` the
+    largest length that at least ``ceil((1 - alpha) / alpha)`` segments
+    reach (19 at ``alpha = 0.05``). With fewer segments than that in all,
+    every one (their quantile is then infinite anyway, or the tracker's cap).
+    """
+    lengths = np.asarray(lengths, dtype=int)
+    n_min = math.ceil((1.0 - alpha) / alpha - 1e-9)
+    for K in np.unique(lengths)[::-1]:
+        keep = lengths >= K
+        if keep.sum() >= n_min:
+            return keep
+    return np.ones(lengths.shape, dtype=bool)
+
+
 def conformal_quantile(scores, alpha: float) -> float:
     """The ``ceil((n + 1)(1 - alpha))``-th smallest score (``+inf`` if that rank exceeds ``n`` or ``alpha <= 0``)."""
     s = np.sort(np.asarray(scores, dtype=float))
@@ -691,6 +734,8 @@ class CalibratedTube:
         ``ell``: the relative step of the threshold beyond the largest score (module docstring).
     aci_narrowing : bool
         Let the level rise above ``alpha`` (ACI as published); default False: widen only (module docstring).
+    calibration : {"longest", "all"}
+        Which held-out segments calibrate the threshold (module docstring, segment length).
 
     Attributes
     ----------
@@ -698,6 +743,8 @@ class CalibratedTube:
         Offline calibration scores.
     threshold_ : float
         Their ``1 - alpha`` conformal quantile (the offline ``c_hat``).
+    calibration_length_ : int
+        The shortest held-out segment among those that calibrate (``calibration``, module docstring).
     first_step_threshold_ : float
         Incremental shape: the response shape's threshold, for an episode's
         first step (no realised residual, no previous point yet).
@@ -714,11 +761,13 @@ class CalibratedTube:
     """
 
     def __init__(self, alpha: float = 0.05, aci_gamma="auto", shape: str = "incremental", floor: float = 0.1,
-                 aci_tracking: float = 0.1, aci_narrowing: bool = False):
+                 aci_tracking: float = 0.1, aci_narrowing: bool = False, calibration: str = "longest"):
         if shape not in CONFORMAL_SHAPES:
             raise ValueError(f"conformal_shape: expected one of {list(CONFORMAL_SHAPES)}, got {shape!r}")
+        if calibration not in CALIBRATION_SEGMENTS:
+            raise ValueError(f"conformal_calibration: expected one of {list(CALIBRATION_SEGMENTS)}, got {calibration!r}")
         self.alpha, self.aci_gamma, self.shape, self.floor = alpha, aci_gamma, shape, floor
-        self.aci_tracking, self.aci_narrowing = aci_tracking, aci_narrowing
+        self.aci_tracking, self.aci_narrowing, self.calibration = aci_tracking, aci_narrowing, calibration
 
     @property
     def gamma(self) -> float:
@@ -737,17 +786,35 @@ class CalibratedTube:
         rows = P @ m.C_
         G = response_gains(m.A_, m.E_, rows, T)
         sigma = np.cumsum(G, axis=1)                                # response_shape
+        segments = heldout_records(m, ridge, T) if segments is None else segments
         shape = "response" if self.incremental else self.shape
         scores, self.empirical_shape_ = calibration_scores(m, P, ridge, T, sigma, shape=shape, return_shape=True,
                                                            segments=segments)
+        lengths = np.array([len(idx) for idx, *_ in segments], dtype=int)
         if self.incremental:
             # the first step of an episode has no realised residual: the response shape's threshold serves it
-            self.first_step_threshold_ = conformal_quantile(scores, self.alpha)
+            self.first_step_threshold_ = conformal_quantile(self._calibrating(scores, lengths)[0], self.alpha)
             self.scale_ = data_scale(m)
             scores = incremental_scores(m, P, ridge, T, G, self.scale_, self.floor, segments=segments)
-        self.scores_ = scores
+            lengths = np.array([len(idx) for idx, _, _, prev in segments if prev >= 0], dtype=int)
+        self.scores_, self.calibration_length_ = self._calibrating(scores, lengths)
         self.threshold_ = conformal_quantile(self.scores_, self.alpha)
         return self
+
+    def _calibrating(self, scores, lengths) -> tuple[np.ndarray, int]:
+        """The scores that calibrate (``calibration``, module docstring) and the shortest length among them (0: none).
+
+        ``"longest"``: the scores of :func:`longest_segments` if their
+        ``1 - alpha`` quantile exceeds that of every score, else every score
+        (never a narrower threshold than ``"all"``).
+        """
+        scores = np.asarray(scores, dtype=float)
+        keep = np.ones(scores.shape, dtype=bool)
+        if self.calibration == "longest" and scores.size:
+            longest = longest_segments(lengths, self.alpha)
+            if conformal_quantile(scores[longest], self.alpha) > conformal_quantile(scores, self.alpha):
+                keep = longest
+        return scores[keep], int(lengths[keep].min()) if keep.any() else 0
 
     def reset(self, P, C) -> None:
         """Start an episode: ACI from the offline scores, no open segment."""

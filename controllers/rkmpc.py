@@ -195,7 +195,7 @@ from .distance import DISTANCES
 from .mpc import KoopmanMPC, assign, matrix_sqrt
 from .layers import LayerNumbers, TubeLayers, largest_feasible, pair_certificate
 from .solvers import QPData, SolverSettings
-from .conformal import CONFORMAL_SHAPES, CalibratedTube, heldout_records, prediction_skill, scaled_distance
+from .conformal import CALIBRATION_SEGMENTS, CONFORMAL_SHAPES, CalibratedTube, heldout_records, prediction_skill, scaled_distance
 from .tube import LIPSCHITZ, LipschitzTube, opposite_row_pairs
 
 __all__ = ["RobustKoopmanMPC", "FALLBACK_LAYERS", "FORMULATIONS", "TUBES", "LayerProblem"]
@@ -325,6 +325,11 @@ class RobustKoopmanMPC(KoopmanMPC):
     conformal_floor : float
         ``delta0`` of the incremental shape, in standard deviations of the
         training data (default 0.1).
+    conformal_calibration : {"longest", "all"}
+        Which held-out segments calibrate the threshold (:mod:`.conformal`,
+        segment length): the longest ones when their quantile is the larger
+        (default), or every one (the behaviour before). A segment cut short by
+        the end of its fold has a smaller score than a whole plan would.
     untrusted : {"auto", "fallback", "safe-default"}
         What happens when the model is not to be trusted (item 8).
     safe_default : {"auto", "centre"}
@@ -344,7 +349,7 @@ class RobustKoopmanMPC(KoopmanMPC):
                  formulation: str | None = None, qp_solver="DAQP", tube: str = "conformal", alpha: float = 0.05,
                  aci_gamma="auto", untrusted: str = "auto", conformal_shape: str = "incremental",
                  conformal_floor: float = 0.1, safe_default: str = "auto", aci_tracking: float = 0.1,
-                 aci_narrowing: bool = False):
+                 aci_narrowing: bool = False, conformal_calibration: str = "longest"):
         super().__init__(d_x=d_x, d_u=d_u, ridge=ridge, history=history, horizon=horizon, Q=Q, R=R,
                          solver=SolverSettings.parse(solver, "solver", "CLARABEL"),   # a mapping without name: ours
                          relative=relative, formulation=formulation)
@@ -405,6 +410,10 @@ class RobustKoopmanMPC(KoopmanMPC):
         if conformal_shape not in CONFORMAL_SHAPES:
             raise ValueError(f"conformal_shape: expected one of {list(CONFORMAL_SHAPES)}, got {conformal_shape!r}")
         self.conformal_shape = conformal_shape
+        if conformal_calibration not in CALIBRATION_SEGMENTS:
+            raise ValueError(f"conformal_calibration: expected one of {list(CALIBRATION_SEGMENTS)}, "
+                             f"got {conformal_calibration!r}")
+        self.conformal_calibration = conformal_calibration
         if not (isinstance(conformal_floor, (int, float)) and not isinstance(conformal_floor, bool)
                 and np.isfinite(conformal_floor) and conformal_floor > 0):
             raise ValueError(f"conformal_floor: expected a positive number, got {conformal_floor!r}")
@@ -451,8 +460,8 @@ class RobustKoopmanMPC(KoopmanMPC):
         if self.tube == "conformal":
             self.calibrated_tube_ = CalibratedTube(self.alpha, self.aci_gamma, self.conformal_shape,
                                                    self.conformal_floor, self.aci_tracking,
-                                                   self.aci_narrowing).fit(m, dataset.task.P, self.ridge_,
-                                                                             self.horizon, segments=segments)
+                                                   self.aci_narrowing, self.conformal_calibration,
+                                                   ).fit(m, dataset.task.P, self.ridge_, self.horizon, segments=segments)
 
     def _fit_terminal(self, dataset) -> None:
         from .terminal import robust_invariant_ellipsoid

@@ -27,6 +27,41 @@ def test_split_conformal_quantile_has_marginal_coverage_on_iid_scores():
         assert cover <= 1 - alpha + 1 / (n + 1) + half
 
 
+def test_truncated_segments_bias_the_threshold_low_and_the_longest_restore_coverage():
+    """A segment cut short scores the max over fewer steps, a lower bound of a whole plan's score: mixing lengths
+    under-covers whole plans; the longest segments (as many as a finite quantile needs) cover them (segment length)."""
+    from rkmpc_bench.controllers.conformal import longest_segments
+    rng = np.random.default_rng(1)
+    T, per_length, alpha, trials = 10, 40, 0.05, 4000
+    lengths = np.repeat(np.arange(1, T + 1), per_length)              # 40 segments of each length 1..T
+    keep = longest_segments(lengths, alpha)
+    assert keep.sum() == per_length and (lengths[keep] == T).all()  # 40 >= 19 of the full length
+    ratios = rng.standard_exponential((trials, lengths.size, T))      # stationary per-step ratios
+    steps = np.arange(T)[None, None, :] < lengths[None, :, None]
+    cal = np.where(steps, ratios, -np.inf).max(axis=2)                # each segment's score over its own steps
+    new = rng.standard_exponential((trials, T)).max(axis=1)           # a whole plan's score
+    q_all = np.array([conformal_quantile(c, alpha) for c in cal])
+    q_long = np.array([conformal_quantile(c[keep], alpha) for c in cal])
+    half = 3 * np.sqrt(0.25 / trials)
+    assert np.mean(new <= q_all) < 1 - alpha - 0.025                 # 0.91 here: the bias is real
+    assert np.mean(new <= q_long) >= 1 - alpha - half
+    # fewer long segments than a finite quantile needs: the next length down joins them; too few in all: every one
+    assert longest_segments([5] * 10 + [4] * 10 + [1] * 30, alpha).sum() == 20
+    assert longest_segments([3] * 5 + [2] * 5, alpha).all()
+
+
+def test_longest_calibration_never_narrows_the_threshold():
+    from rkmpc_bench.controllers.conformal import CalibratedTube
+    model, task = _toy_model()
+    for T, alpha in ((4, 0.2), (6, 0.1), (3, 0.05)):
+        fits = {c: CalibratedTube(alpha=alpha, calibration=c).fit(model, task.P, 0.01, T) for c in ("all", "longest")}
+        assert fits["longest"].threshold_ >= fits["all"].threshold_
+        assert fits["longest"].first_step_threshold_ >= fits["all"].first_step_threshold_
+        assert fits["longest"].calibration_length_ >= fits["all"].calibration_length_ >= 1
+    with pytest.raises(ValueError, match="conformal_calibration"):
+        CalibratedTube(calibration="shortest")
+
+
 def test_conformal_quantile_edge_cases():
     assert conformal_quantile([1.0, 2.0], 0.05) == np.inf      # rank 3 > n = 2
     assert conformal_quantile([], 0.1) == np.inf
@@ -219,7 +254,8 @@ def test_bad_conformal_parameters_name_the_field():
                       ({"aci_gamma": "fast"}, "aci_gamma"), ({"aci_tracking": -0.1}, "aci_tracking"),
                       ({"aci_narrowing": "yes"}, "aci_narrowing"),
                       ({"untrusted": "maybe"}, "untrusted"), ({"conformal_shape": "wide"}, "conformal_shape"),
-                      ({"conformal_floor": 0}, "conformal_floor"), ({"conformal_floor": float("nan")}, "conformal_floor")):
+                      ({"conformal_floor": 0}, "conformal_floor"), ({"conformal_floor": float("nan")}, "conformal_floor"),
+                      ({"conformal_calibration": "short"}, "conformal_calibration")):
         with pytest.raises(ValueError, match=field):
             make_controller("rkmpc", kw)
 
