@@ -14,6 +14,9 @@
 #                         rise above alpha and narrow the tube below the offline quantile)
 #   rkmpc-aci-before      the online calibration before this version: aci_gamma 0.005, the level free
 #                         to rise, the threshold stuck at the largest score seen (aci_tracking 0)
+#   rkmpc-all-segments    the calibration before this version: every held-out segment, however short,
+#                         calibrates (conformal_calibration: all; the default keeps the longest ones
+#                         when their quantile is the larger)
 #   rkmpc-lipschitz       the Lipschitz tube (the former default)
 #
 # Everything else as duffing_stress.yaml (N_D = 30 from the initial state, 80 steps).
@@ -48,4 +51,5 @@ controllers:
   - {name: rkmpc, label: rkmpc-alpha-0.01, params: {alpha: 0.01}}
   - {name: rkmpc, label: rkmpc-aci-narrowing, params: {aci_narrowing: true}}
   - {name: rkmpc, label: rkmpc-aci-before, params: {aci_gamma: 0.005, aci_tracking: 0.0, aci_narrowing: true}}
+  - {name: rkmpc, label: rkmpc-all-segments, params: {conformal_calibration: all}}
   - {name: rkmpc, label: rkmpc-lipschitz, params: {tube: lipschitz}}

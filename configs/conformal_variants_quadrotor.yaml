@@ -11,6 +11,8 @@
 #                         may rise above alpha and narrow the tube below the offline quantile)
 #   rkmpc-aci-before      the online calibration before this version: aci_gamma 0.005, the
 #                         level free to rise, the threshold stuck at the largest score
+#   rkmpc-all-segments    the calibration before this version: every held-out segment, however
+#                         short, calibrates (conformal_calibration: all)
 #
 #   rkmpc-bench run conformal_variants_quadrotor -o results/conformal_variants/quadrotor
 name: conformal_variants_quadrotor
@@ -40,3 +42,4 @@ controllers:
   - {name: rkmpc}
   - {name: rkmpc, label: rkmpc-aci-narrowing, params: {aci_narrowing: true}}
   - {name: rkmpc, label: rkmpc-aci-before, params: {aci_gamma: 0.005, aci_tracking: 0.0, aci_narrowing: true}}
+  - {name: rkmpc, label: rkmpc-all-segments, params: {conformal_calibration: all}}

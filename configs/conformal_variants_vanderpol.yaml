@@ -26,4 +26,5 @@ controllers:
   - {name: rkmpc, label: rkmpc-alpha-0.01, params: {alpha: 0.01}}
   - {name: rkmpc, label: rkmpc-aci-narrowing, params: {aci_narrowing: true}}
   - {name: rkmpc, label: rkmpc-aci-before, params: {aci_gamma: 0.005, aci_tracking: 0.0, aci_narrowing: true}}
+  - {name: rkmpc, label: rkmpc-all-segments, params: {conformal_calibration: all}}
   - {name: rkmpc, label: rkmpc-lipschitz, params: {tube: lipschitz}}
