@@ -118,7 +118,11 @@ Guarantees and what they rest on
   least ``ceil((1 - alpha) / alpha)`` of them), *if* their quantile is the
   larger; else every segment. Both are estimates of the whole-plan quantile
   that censoring can only bias low, so the larger is kept and the tube is
-  never narrower than with ``"all"``. The coverage statement above then
+  never narrower than with ``"all"``: offline by that choice, and online
+  because every segment's pool (with the online scores) stays a floor at the
+  same level, also beyond the scores, where a subset's largest score could
+  fall below the full pool's (measured on the quadrotor before the floor:
+  seed 8's threshold fell below the former one at ten steps). The coverage statement above then
   holds for segments of ``K*`` steps, the closest the data come to a plan;
   beyond ``K*`` the shape extrapolates as before. Where every segment is
   short and the quantile is the largest score anyway (Duffing, ``N_D = 30``
@@ -515,6 +519,11 @@ class AdaptiveConformal:
         score (module docstring; 0: the threshold stays at the largest score).
     widen_only : bool
         Keep ``alpha_t <= alpha`` (module docstring; False: ACI as published).
+    reference : array_like, optional
+        A second pool's offline scores (every held-out segment, when
+        ``scores`` are the longest ones; module docstring, segment length):
+        online scores join it too, and the threshold is never below the one
+        this pool gives at the same level, capped or not.
 
     Attributes
     ----------
@@ -535,16 +544,29 @@ class AdaptiveConformal:
     updates: int = 0
     misses: int = 0
     excess: float = 0.0
+    reference: list | None = None
 
     def __post_init__(self):
         self.scores = [float(s) for s in self.scores]
+        self._offline = len(self.scores)
+        if self.reference is not None:
+            self.reference = [float(s) for s in self.reference]
+            self._reference_offline = len(self.reference)
         self.alpha_t = self.alpha
         self._refresh()
 
+    def _pool_threshold(self, scores) -> tuple[float, bool]:
+        """``(threshold, capped)`` of one pool at the current level: its quantile, or ``M (1 + ell E)`` beyond it."""
+        q = conformal_quantile(scores, self.alpha_t)
+        capped = bool(not np.isfinite(q) and q > 0 and scores)
+        return (float(np.max(scores)) * (1.0 + self.tracking * self.excess) if capped else q), capped
+
     def _refresh(self) -> None:
-        q = conformal_quantile(self.scores, self.alpha_t)
-        self.capped = bool(not np.isfinite(q) and q > 0 and self.scores)
-        self._threshold = float(np.max(self.scores)) * (1.0 + self.tracking * self.excess) if self.capped else q
+        self._threshold, self.capped = self._pool_threshold(self.scores)
+        if self.reference is not None:
+            # the reference pool holds the same online scores and more offline ones, so it is capped only when
+            # this pool is: E stays this pool's tracker
+            self._threshold = max(self._threshold, self._pool_threshold(self.reference)[0])
 
     @property
     def threshold(self) -> float:
@@ -567,8 +589,12 @@ class AdaptiveConformal:
         if replace is None:
             self.scores.append(float(score))
             replace = len(self.scores) - 1
+            if self.reference is not None:
+                self.reference.append(float(score))
         else:
             self.scores[replace] = float(score)
+            if self.reference is not None:
+                self.reference[replace - self._offline + self._reference_offline] = float(score)
         self._refresh()
         return replace
 
@@ -745,6 +771,10 @@ class CalibratedTube:
         Their ``1 - alpha`` conformal quantile (the offline ``c_hat``).
     calibration_length_ : int
         The shortest held-out segment among those that calibrate (``calibration``, module docstring).
+    reference_scores_ : ndarray or None
+        Every held-out segment's score when the longest ones calibrate (else
+        None): online, the threshold never falls below the one they give at
+        the same level (:class:`AdaptiveConformal`, ``reference``).
     first_step_threshold_ : float
         Incremental shape: the response shape's threshold, for an episode's
         first step (no realised residual, no previous point yet).
@@ -798,6 +828,8 @@ class CalibratedTube:
             scores = incremental_scores(m, P, ridge, T, G, self.scale_, self.floor, segments=segments)
             lengths = np.array([len(idx) for idx, _, _, prev in segments if prev >= 0], dtype=int)
         self.scores_, self.calibration_length_ = self._calibrating(scores, lengths)
+        # the longest segments' pool keeps every segment's as its online floor (AdaptiveConformal.reference)
+        self.reference_scores_ = np.asarray(scores, dtype=float) if self.scores_.size < np.size(scores) else None
         self.threshold_ = conformal_quantile(self.scores_, self.alpha)
         return self
 
@@ -818,8 +850,10 @@ class CalibratedTube:
 
     def reset(self, P, C) -> None:
         """Start an episode: ACI from the offline scores, no open segment."""
+        reference = self.reference_scores_
         self.aci_ = AdaptiveConformal(self.alpha, self.gamma, self.scores_, tracking=self.aci_tracking,
-                                      widen_only=not self.aci_narrowing)
+                                      widen_only=not self.aci_narrowing,
+                                      reference=None if reference is None else list(reference))
         self.calibration_ = OnlineCalibration(self.aci_, P, C, self.horizon,
                                               floor=self.floor if self.incremental else None,
                                               scale=self.scale_ if self.incremental else None)

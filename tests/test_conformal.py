@@ -50,6 +50,28 @@ def test_truncated_segments_bias_the_threshold_low_and_the_longest_restore_cover
     assert longest_segments([3] * 5 + [2] * 5, alpha).all()
 
 
+def test_aci_reference_pool_is_a_floor_at_every_level():
+    """With the longest segments' pool, every segment's pool (with the same online scores) is a floor at the same
+    level, capped or not; without it a subset's largest score can leave the threshold below the full pool's."""
+    rng = np.random.default_rng(3)
+    full = rng.standard_exponential(60)
+    sub = np.sort(full)[:25]                                   # a subset without the full pool's largest scores
+    kw = dict(alpha=0.05, gamma=0.05 / 0.95, tracking=0.1, widen_only=True)
+    floored = AdaptiveConformal(scores=sub, reference=full, **kw)
+    bare = AdaptiveConformal(scores=sub, **kw)
+    every = AdaptiveConformal(scores=full, **kw)
+    below = 0
+    for _ in range(300):
+        assert floored.threshold >= every.threshold - 1e-12
+        below += bare.threshold < every.threshold - 1e-12
+        score = float(rng.standard_exponential() * 1.3)           # a slightly shifted closed loop
+        covered = score <= floored.threshold                      # one sequence of misses: the same level in all three
+        for aci in (floored, bare, every):
+            aci.add_score(score)
+            aci.record(covered)
+    assert below > 0
+
+
 def test_longest_calibration_never_narrows_the_threshold():
     from rkmpc_bench.controllers.conformal import CalibratedTube
     model, task = _toy_model()
