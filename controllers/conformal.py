@@ -121,8 +121,10 @@ Guarantees and what they rest on
   never narrower than with ``"all"``: offline by that choice, and online
   because every segment's pool (with the online scores) stays a floor at the
   same level, also beyond the scores, where a subset's largest score could
-  fall below the full pool's (measured on the quadrotor before the floor:
-  seed 8's threshold fell below the former one at ten steps). The coverage statement above then
+  fall below the full pool's (tested). "At the same level" is all it says:
+  the level and the tracker follow each run's own misses, so a run can still
+  meet a lower threshold at some step than it did with ``"all"`` (measured:
+  the quadrotor's seed 8, README). The coverage statement above then
   holds for segments of ``K*`` steps, the closest the data come to a plan;
   beyond ``K*`` the shape extrapolates as before. Where every segment is
   short and the quantile is the largest score anyway (Duffing, ``N_D = 30``
