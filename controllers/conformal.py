@@ -163,8 +163,9 @@ Guarantees and what they rest on
   never applied. On the quadrotor the closed-loop segments of seeds 0 and 2
   missed at 0.5 %, so a two-sided level rose to 0.48 and shrank the tube about
   fivefold, and the plans' tubes then held on the true system in only 62.5 %
-  and 74 % of their plans (``results/conformal_variants/quadrotor``,
-  ``rkmpc-aci-narrowing``; 99.5 % with widen only).
+  and 74 % of their plans (``rkmpc-aci-narrowing``, calibrated on every
+  segment; 69 % and 78 % on the longest segments,
+  ``results/conformal_variants/quadrotor``; 99.5 % with widen only).
 * **Beyond the largest score** (our extension, counted in the tables as
   ``aci_capped_steps``). When ``1 - alpha_t`` exceeds the finite-sample level
   ``n / (n + 1)`` of the ``n`` scores, ACI's threshold is ``+inf``: an
