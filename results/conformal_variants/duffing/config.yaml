@@ -206,6 +206,18 @@ controllers:
     - 1.0
     R: 0.01
 - name: rkmpc
+  label: rkmpc-all-segments
+  params:
+    conformal_calibration: all
+  defaults:
+    d_x: 3
+    d_u: 3
+    horizon: 10
+    Q:
+    - 1.0
+    - 1.0
+    R: 0.01
+- name: rkmpc
   label: rkmpc-lipschitz
   params:
     tube: lipschitz
@@ -261,5 +273,5 @@ description: ''
 run:
   kind: run
   partial: false
-  episodes: 1680
-  episodes_planned: 1680
+  episodes: 1820
+  episodes_planned: 1820

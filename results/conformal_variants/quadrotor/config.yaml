@@ -126,6 +126,37 @@ controllers:
       name: CLARABEL
       options:
         max_iter: 50
+- name: rkmpc
+  label: rkmpc-all-segments
+  params:
+    conformal_calibration: all
+  defaults:
+    d_x: 2
+    d_u: 2
+    horizon: 15
+    Q:
+    - 1.0
+    - 1.0
+    - 1.0
+    - 10.0
+    - 10.0
+    - 10.0
+    - 1.0
+    - 1.0
+    - 1.0
+    - 0.1
+    - 0.1
+    - 0.1
+    R: 0.1
+    relative:
+    - x
+    - y
+    - z
+    ridge: auto
+    solver:
+      name: CLARABEL
+      options:
+        max_iter: 50
 data:
   trajectories: 1
   steps: 300
@@ -182,5 +213,5 @@ description: ''
 run:
   kind: run
   partial: false
-  episodes: 60
-  episodes_planned: 60
+  episodes: 80
+  episodes_planned: 80

@@ -161,6 +161,18 @@ controllers:
     - 1.0
     R: 0.01
 - name: rkmpc
+  label: rkmpc-all-segments
+  params:
+    conformal_calibration: all
+  defaults:
+    d_x: 3
+    d_u: 3
+    horizon: 20
+    Q:
+    - 1.0
+    - 1.0
+    R: 0.01
+- name: rkmpc
   label: rkmpc-lipschitz
   params:
     tube: lipschitz
@@ -216,5 +228,5 @@ description: ''
 run:
   kind: run
   partial: false
-  episodes: 480
-  episodes_planned: 480
+  episodes: 520
+  episodes_planned: 520
