@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from rkmpc_bench.controllers.solvers import QPData
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 import rkmpc_bench  # noqa: F401
@@ -111,6 +111,7 @@ def test_tube_matrices_are_nonnegative_and_causal():
 
 @settings(max_examples=40, deadline=None)
 @given(seed=st.integers(0, 10_000), N=st.integers(2, 12), T=st.integers(1, 16), L=st.floats(0.0, 3.0))
+@example(seed=0, N=4, T=16, L=3.0)  # cond(I - L D) = 5.9e11: failed the former fixed rtol of 1e-8 (CI, 2026-12-23)
 def test_tube_matrices_match_their_definition(seed, N, T, L):
     """M = L (I - L D)^-1 and W[i, t-1, :] = sum_{j<t} G[i, t-1-j] M[j, :], from explicit loops and inverses."""
     rng = np.random.default_rng(seed)
@@ -130,9 +131,16 @@ def test_tube_matrices_match_their_definition(seed, N, T, L):
         for t in range(1, T + 1):
             for j in range(t):
                 W[i, t - 1] += np.linalg.norm(rows[i] @ AkE[t - 1 - j]) * M[j]
-    # the explicit inverse leaves rounding-level entries where the exact result is 0 (above the diagonal)
-    for got, want in ((tm.D, D), (tm.M, M), (tm.W, W)):
-        np.testing.assert_allclose(got, want, rtol=1e-8, atol=1e-10 * max(1.0, float(np.max(np.abs(want)))))
+    # Both sides carry rounding: the explicit inverse leaves rounding-level entries where the exact result is 0
+    # (above the diagonal), and a computed inverse is only accurate to about cond(I - L D) * eps relative to its
+    # norm (the forward-error bound of inversion). Large L and T make (I - L D) ill-conditioned (hypothesis found
+    # L = 3, T = 16 with cond 5.9e11, entries up to 1.3e10, agreeing to 5e-8 relative), so the tolerance is the
+    # bound's, normwise, on top of 1e-8.
+    tol = 1e-8 + 16 * np.finfo(float).eps * np.linalg.cond(np.eye(T) - L * D[:T])
+    np.testing.assert_allclose(tm.D, D, rtol=1e-12, atol=0.0)  # operator norms: no inverse here
+    for got, want in ((tm.M, M), (tm.W, W)):
+        scale = max(1.0, float(np.linalg.norm(want)))
+        assert float(np.linalg.norm(got - want)) <= tol * scale, (float(np.linalg.norm(got - want)) / scale, tol)
 
 
 def _duffing(case=2, seed=0, **kw):
