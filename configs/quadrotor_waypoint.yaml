@@ -61,6 +61,10 @@
 # expensive ones. `--seeds 3` should keep it near 5 min (estimated, not run). That no MPC violates a constraint
 # is a property of the fallback, not of the controllers (the paper reports a
 # violation for the nominal MPC).
+# oracle-nmpc: the privileged true-model NMPC (the rigid-body Crazyflie, which
+# reproduces pybullet to 1e-13; same horizon, cost and input set; a yardstick, not
+# ranked). It learns nothing, so it flies the same here as in the more-data config
+# (about 0.12 s per step with IPOPT: 25 s per episode).
 name: quadrotor_waypoint
 env: {id: rkmpc_bench/Quadrotor-v0}
 episode_steps: 200
@@ -83,3 +87,4 @@ controllers:
   - {name: rkmpc, params: {relative: [x, y, z], solver: {options: {max_iter: 50}}}}
   - {name: rkmpc, label: rkmpc-lipschitz, params: {relative: [x, y, z], tube: lipschitz, solver: {options: {max_iter: 50}}}}
   - {name: pid-hover}
+  - {name: oracle-nmpc}

@@ -52,6 +52,10 @@
 # Since the calibrated tube became rkmpc's default, the Lipschitz rkmpc above runs as
 # rkmpc-lipschitz (tube: lipschitz); rkmpc's calibrated robust layer is feasible here
 # (back-offs along the three position rows, not a 48-dim ball).
+# oracle-nmpc: the privileged true-model NMPC (the rigid-body Crazyflie, which
+# reproduces pybullet to 1e-13: multiple shooting at the 12 substeps of each control
+# step, IPOPT), with the same horizon (15), cost and input set as the MPCs; a
+# yardstick of what perfect knowledge achieves with this horizon, not ranked.
 name: quadrotor_waypoint_more_data
 env: {id: rkmpc_bench/Quadrotor-v0}
 episode_steps: 200
@@ -79,3 +83,4 @@ controllers:
   - {name: rkmpc}
   - {name: rkmpc, label: rkmpc-lipschitz, params: {tube: lipschitz}}
   - {name: pid-hover}
+  - {name: oracle-nmpc}

@@ -337,7 +337,7 @@ def test_committed_configs_with_solver_options_still_read():
                 "R": 0.1}
     old = yaml.safe_load(LEGACY_QUADROTOR_CONTROLLERS)
     new = load_config("quadrotor_waypoint").controllers
-    assert [c["label"] for c in old] == [c.label for c in new]
+    assert [c["label"] for c in old] == [c.label for c in new][:len(old)]   # oracle-nmpc joined the config since
     for a, b in zip(old, new):
         ca, cb = make_controller(a["name"], a["params"], defaults), b.make()
         assert getattr(ca, "solver", None) == getattr(cb, "solver", None), a["label"]

@@ -323,3 +323,34 @@ def test_general_input_rows_and_bounds_on_a_two_input_model():
     assert U[0].sum() == pytest.approx(0.5, abs=1e-6)  # accelerating towards the target at the limit
     np.testing.assert_allclose(model.rollout(np.zeros(2), U), s.planned_states, atol=1e-6)
     assert task.contains_input(u)
+
+
+# ------------------------------------------------------------------ the quadrotor
+def test_quadrotor_oracle_plans_on_the_rigid_body_and_flies_towards_the_waypoint():
+    """On the quadrotor (12 states, 4 motors, 12 substeps per control step) the oracle's plan is the
+    rigid-body model's roll of its inputs, pybullet follows its first steps, and it climbs towards the waypoint.
+
+    The shipped quadrotor configs run it with horizon 15 (``results/quadrotor_waypoint_more_data``); a
+    horizon of 5 keeps this test short. Its cost is the configs' (Q on position, angles, velocities, rates).
+    """
+    exp = load_config("quadrotor_waypoint_more_data")
+    sc = exp.scenarios[0]
+    env = gym.make("rkmpc_bench/Quadrotor-v0")
+    Q = [1.0, 1.0, 1.0, 10.0, 10.0, 10.0, 1.0, 1.0, 1.0, 0.1, 0.1, 0.1]
+    c, obs, task = _oracle(env, list(sc.initial_state), list(sc.target), horizon=5, Q=Q, R=0.1)
+    model = true_model_of(env)
+    x = np.asarray(obs, dtype=float)
+    for k in range(6):
+        u = c.act(x)
+        s = c.last_stats
+        assert s.status == "optimal" and s.fallback == "", (k, s.status)
+        assert s.planned_states.shape == (6, 12) and s.planned_inputs.shape == (5, 4)
+        assert np.all(np.abs(s.planned_inputs) <= 1.0 + 1e-9)
+        np.testing.assert_allclose(model.rollout(x, s.planned_inputs, k0=k), s.planned_states, atol=1e-6)
+        _, _, terminated, _, info = env.step(u)
+        assert not terminated
+        x_next = np.asarray(info["state"], dtype=float)
+        np.testing.assert_allclose(x_next, s.planned_states[1], atol=1e-8)  # the rigid body is pybullet's
+        x = x_next
+    assert x[2] > sc.initial_state[2] and x[0] > 0.0 and x[1] > 0.0  # climbing towards (5, 5, 70)
+    assert c.run_info()["hard_steps"] == 6

@@ -71,7 +71,7 @@ def test_paper_config_is_the_printed_setting(paper):
     assert (paper.data.trajectories, paper.data.steps) == (5, 10)
     assert paper.data.policy == "random" and paper.data.action_scale == 1.0
     ctrl = _by_name(paper)
-    assert set(ctrl) == {"nominal-kmpc", "rkmpc-paper", "rkmpc", "pid-hover"}
+    assert set(ctrl) == {"nominal-kmpc", "rkmpc-paper", "rkmpc", "pid-hover", "oracle-nmpc"}
     for name in ("nominal-kmpc", "rkmpc-paper"):
         p = ctrl[name].params
         assert p["ridge"] == 0.0 and p["history"] == "zeros" and p["solver"]["name"] == "ECOS"
@@ -89,7 +89,7 @@ def test_more_data_config_explores_around_the_pid(more, paper):
     assert more.data.trajectories * more.data.steps >= 200  # a whole flight and some hover at the target
     assert more.data.trajectories * more.data.steps > paper.data.trajectories * paper.data.steps
     for c in more.controllers:
-        if c.name != "pid-hover":
+        if c.name not in ("pid-hover", "oracle-nmpc"):   # the Koopman MPCs (the oracle has the true model)
             assert list(c.params.get("relative", c.defaults.get("relative", []))) == ["x", "y", "z"]
     # both configs use the same cost and the same reach criterion
     assert paper.controllers[0].defaults["Q"] == more.controllers[0].defaults["Q"]
