@@ -154,8 +154,10 @@ Guarantees and what they rest on
   ``rkmpc-aci-before`` in ``results/conformal_variants/duffing``).
 * **Widen only** (``aci_narrowing=False``, the default): the level never
   rises above ``alpha``, ``alpha_{t+1} = min(alpha, alpha_t + gamma (alpha -
-  err_t))``, so the online threshold is never below the offline ``1 - alpha``
-  quantile. The clipped update is at most the unclipped one, so summing it
+  err_t))``, so the level never asks for less coverage than offline. (The
+  threshold itself can still fall below the offline quantile: the online
+  scores join the pool, and small ones lower its ``1 - alpha`` quantile at
+  the same level; ``online_scores`` below.) The clipped update is at most the unclipped one, so summing it
   keeps ``mean_t err_t - alpha <= (alpha_1 - alpha_{n+1}) / (gamma n)``: the
   bound on miscoverage holds as before, only the one on over-coverage is
   given up. Why: ACI scores a segment along the inputs that were *applied*,
@@ -166,6 +168,20 @@ Guarantees and what they rest on
   and 74 % of their plans (``rkmpc-aci-narrowing``, calibrated on every
   segment; 69 % and 78 % on the longest segments,
   ``results/conformal_variants/quadrotor``; 99.5 % with widen only).
+* **Online scores** (``online_scores``). A closed-loop segment's score joins
+  the pool once its ``T`` steps are observed (``"pool"``, the default): with
+  the offline scores' few dozen and an episode's ~60 online ones, the
+  threshold soon is the online scores' quantile. Those are scored along the
+  inputs that were applied, re-planned at every step from the measured
+  state, while a plan's tube must hold along its own open-loop inputs; where
+  the closed loop stays nearer its predictions than an open-loop plan does,
+  the pooled threshold falls below what the plans need. ``"widen"`` keeps the
+  offline pool at the same level as a floor (``AdaptiveConformal``,
+  ``offline_floor``): online scores can then only widen the tube. The
+  miscoverage bound above holds for both: the identity is algebra on the
+  level, whatever the thresholds, and the floor only raises them, so the
+  level's bounds stand; ``"widen"`` also keeps the offline marginal statement, at the price
+  of never narrowing where the closed loop is easy.
 * **Beyond the largest score** (our extension, counted in the tables as
   ``aci_capped_steps``). When ``1 - alpha_t`` exceeds the finite-sample level
   ``n / (n + 1)`` of the ``n`` scores, ACI's threshold is ``+inf``: an
@@ -203,7 +219,7 @@ import numpy as np
 
 __all__ = ["response_gains", "response_shape", "incremental_weights", "incremental_shape", "scaled_distance",
            "data_scale", "incremental_scores", "heldout_records", "segment_score", "heldout_segments", "calibration_scores", "empirical_shape",
-           "conformal_quantile", "longest_segments", "CALIBRATION_SEGMENTS", "AdaptiveConformal", "OnlineCalibration", "CalibratedTube", "CONFORMAL_SHAPES",
+           "conformal_quantile", "longest_segments", "CALIBRATION_SEGMENTS", "ONLINE_SCORES", "AdaptiveConformal", "OnlineCalibration", "CalibratedTube", "CONFORMAL_SHAPES",
            "prediction_skill"]
 
 #: At most this many calibration folds (refits) however many trajectories there are.
@@ -474,6 +490,9 @@ def empirical_shape(residuals: list, sigma: np.ndarray, q: float = 0.9) -> np.nd
 #: Which held-out segments calibrate the threshold: the longest ones (default) or every one (the behaviour before).
 CALIBRATION_SEGMENTS = ("longest", "all")
 
+#: What the closed loop's segment scores do to the threshold: join the pool (may narrow it) or only widen it.
+ONLINE_SCORES = ("pool", "widen")
+
 
 def longest_segments(lengths, alpha: float) -> np.ndarray:
     """Mask of the segments that calibrate under ``calibration="longest"`` (module docstring, segment length).
@@ -527,6 +546,11 @@ class AdaptiveConformal:
         ``scores`` are the longest ones; module docstring, segment length):
         online scores join it too, and the threshold is never below the one
         this pool gives at the same level, capped or not.
+    offline_floor : bool
+        Keep the threshold at or above the one the offline scores alone give
+        at the same level (module docstring, online scores): online scores can
+        then only widen the tube. False (default): they join the pool and may
+        narrow it.
 
     Attributes
     ----------
@@ -548,6 +572,7 @@ class AdaptiveConformal:
     misses: int = 0
     excess: float = 0.0
     reference: list | None = None
+    offline_floor: bool = False
 
     def __post_init__(self):
         self.scores = [float(s) for s in self.scores]
@@ -570,6 +595,13 @@ class AdaptiveConformal:
             # the reference pool holds the same online scores and more offline ones, so it is capped only when
             # this pool is: E stays this pool's tracker
             self._threshold = max(self._threshold, self._pool_threshold(self.reference)[0])
+        if self.offline_floor:
+            # the offline pools alone, at the same level: a subset of the pool, so capped whenever it is, and the
+            # tracker E is the pool's (0 while the pool is not capped: the floor is then the offline maximum)
+            self._threshold = max(self._threshold, self._pool_threshold(self.scores[:self._offline])[0])
+            if self.reference is not None:
+                self._threshold = max(self._threshold,
+                                      self._pool_threshold(self.reference[:self._reference_offline])[0])
 
     @property
     def threshold(self) -> float:
@@ -765,6 +797,11 @@ class CalibratedTube:
         Let the level rise above ``alpha`` (ACI as published); default False: widen only (module docstring).
     calibration : {"longest", "all"}
         Which held-out segments calibrate the threshold (module docstring, segment length).
+    online_scores : {"pool", "widen"}
+        What the closed loop's segment scores do (module docstring, online
+        scores): join the pool, which may narrow the threshold below the
+        offline one (``"pool"``, default), or only widen it (``"widen"``: the
+        offline pool at the same level is a floor).
 
     Attributes
     ----------
@@ -794,13 +831,17 @@ class CalibratedTube:
     """
 
     def __init__(self, alpha: float = 0.05, aci_gamma="auto", shape: str = "incremental", floor: float = 0.1,
-                 aci_tracking: float = 0.1, aci_narrowing: bool = False, calibration: str = "longest"):
+                 aci_tracking: float = 0.1, aci_narrowing: bool = False, calibration: str = "longest",
+                 online_scores: str = "pool"):
         if shape not in CONFORMAL_SHAPES:
             raise ValueError(f"conformal_shape: expected one of {list(CONFORMAL_SHAPES)}, got {shape!r}")
         if calibration not in CALIBRATION_SEGMENTS:
             raise ValueError(f"conformal_calibration: expected one of {list(CALIBRATION_SEGMENTS)}, got {calibration!r}")
+        if online_scores not in ONLINE_SCORES:
+            raise ValueError(f"online_scores: expected one of {list(ONLINE_SCORES)}, got {online_scores!r}")
         self.alpha, self.aci_gamma, self.shape, self.floor = alpha, aci_gamma, shape, floor
         self.aci_tracking, self.aci_narrowing, self.calibration = aci_tracking, aci_narrowing, calibration
+        self.online_scores = online_scores
 
     @property
     def gamma(self) -> float:
@@ -856,7 +897,8 @@ class CalibratedTube:
         reference = self.reference_scores_
         self.aci_ = AdaptiveConformal(self.alpha, self.gamma, self.scores_, tracking=self.aci_tracking,
                                       widen_only=not self.aci_narrowing,
-                                      reference=None if reference is None else list(reference))
+                                      reference=None if reference is None else list(reference),
+                                      offline_floor=self.online_scores == "widen")
         self.calibration_ = OnlineCalibration(self.aci_, P, C, self.horizon,
                                               floor=self.floor if self.incremental else None,
                                               scale=self.scale_ if self.incremental else None)

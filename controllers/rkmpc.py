@@ -195,7 +195,7 @@ from .distance import DISTANCES
 from .mpc import KoopmanMPC, assign, matrix_sqrt
 from .layers import LayerNumbers, TubeLayers, largest_feasible, pair_certificate
 from .solvers import QPData, SolverSettings
-from .conformal import CALIBRATION_SEGMENTS, CONFORMAL_SHAPES, CalibratedTube, heldout_records, prediction_skill, scaled_distance
+from .conformal import (CALIBRATION_SEGMENTS, CONFORMAL_SHAPES, ONLINE_SCORES, CalibratedTube, heldout_records, prediction_skill, scaled_distance)
 from .tube import LIPSCHITZ, LipschitzTube, opposite_row_pairs
 
 __all__ = ["RobustKoopmanMPC", "FALLBACK_LAYERS", "FORMULATIONS", "TUBES", "LayerProblem"]
@@ -330,6 +330,10 @@ class RobustKoopmanMPC(KoopmanMPC):
         segment length): the longest ones when their quantile is the larger
         (default), or every one (the behaviour before). A segment cut short by
         the end of its fold has a smaller score than a whole plan would.
+    online_scores : {"pool", "widen"}
+        What the closed loop's segment scores do (:mod:`.conformal`, online
+        scores): join the calibration pool, which may narrow the threshold
+        below the offline one (default), or only widen it (``"widen"``).
     untrusted : {"auto", "fallback", "safe-default"}
         What happens when the model is not to be trusted (item 8).
     safe_default : {"auto", "centre"}
@@ -349,7 +353,7 @@ class RobustKoopmanMPC(KoopmanMPC):
                  formulation: str | None = None, qp_solver="DAQP", tube: str = "conformal", alpha: float = 0.05,
                  aci_gamma="auto", untrusted: str = "auto", conformal_shape: str = "incremental",
                  conformal_floor: float = 0.1, safe_default: str = "auto", aci_tracking: float = 0.1,
-                 aci_narrowing: bool = False, conformal_calibration: str = "longest"):
+                 aci_narrowing: bool = False, conformal_calibration: str = "longest", online_scores: str = "pool"):
         super().__init__(d_x=d_x, d_u=d_u, ridge=ridge, history=history, horizon=horizon, Q=Q, R=R,
                          solver=SolverSettings.parse(solver, "solver", "CLARABEL"),   # a mapping without name: ours
                          relative=relative, formulation=formulation)
@@ -414,6 +418,9 @@ class RobustKoopmanMPC(KoopmanMPC):
             raise ValueError(f"conformal_calibration: expected one of {list(CALIBRATION_SEGMENTS)}, "
                              f"got {conformal_calibration!r}")
         self.conformal_calibration = conformal_calibration
+        if online_scores not in ONLINE_SCORES:
+            raise ValueError(f"online_scores: expected one of {list(ONLINE_SCORES)}, got {online_scores!r}")
+        self.online_scores = online_scores
         if not (isinstance(conformal_floor, (int, float)) and not isinstance(conformal_floor, bool)
                 and np.isfinite(conformal_floor) and conformal_floor > 0):
             raise ValueError(f"conformal_floor: expected a positive number, got {conformal_floor!r}")
@@ -461,7 +468,7 @@ class RobustKoopmanMPC(KoopmanMPC):
             self.calibrated_tube_ = CalibratedTube(self.alpha, self.aci_gamma, self.conformal_shape,
                                                    self.conformal_floor, self.aci_tracking,
                                                    self.aci_narrowing, self.conformal_calibration,
-                                                   ).fit(m, dataset.task.P, self.ridge_, self.horizon, segments=segments)
+                                                   self.online_scores).fit(m, dataset.task.P, self.ridge_, self.horizon, segments=segments)
 
     def _fit_terminal(self, dataset) -> None:
         from .terminal import robust_invariant_ellipsoid

@@ -72,6 +72,33 @@ def test_aci_reference_pool_is_a_floor_at_every_level():
     assert below > 0
 
 
+def test_aci_offline_floor_lets_online_scores_only_widen():
+    """``offline_floor``: closed-loop scores smaller than the offline ones (a closed loop near the data, or one
+    whose feedback keeps it close to its predictions) narrow the pooled threshold, never the floored one, which
+    stays at or above the offline pool's at the same level and still widens with large online scores."""
+    rng = np.random.default_rng(5)
+    offline = rng.standard_exponential(20)
+    kw = dict(alpha=0.05, gamma=0.05 / 0.95, tracking=0.1, widen_only=True)
+    pooled = AdaptiveConformal(scores=offline, **kw)
+    floored = AdaptiveConformal(scores=offline, offline_floor=True, **kw)
+    start = floored.threshold
+    assert start == pooled.threshold == conformal_quantile(offline, 0.05)
+    for _ in range(60):                                            # small closed-loop scores, all covered
+        score = float(0.2 * rng.standard_exponential())
+        for aci in (pooled, floored):
+            aci.update(score, aci.threshold)
+    assert pooled.threshold < 0.7 * start                          # the pooled quantile fell (2.18 -> 1.43)
+    assert floored.threshold == start                              # the floor held
+    for aci in (pooled, floored):                                  # large scores: both widen, the floor with them
+        for _ in range(10):
+            aci.update(float(3.0 * start), aci.threshold)
+    assert floored.threshold >= pooled.threshold and floored.threshold > start
+    assert floored.alpha_t == pooled.alpha_t < 0.05                # the level follows the misses alike
+    from rkmpc_bench.controllers.conformal import CalibratedTube
+    with pytest.raises(ValueError, match="online_scores"):
+        CalibratedTube(online_scores="narrow")
+
+
 def test_longest_calibration_never_narrows_the_threshold():
     from rkmpc_bench.controllers.conformal import CalibratedTube
     model, task = _toy_model()
