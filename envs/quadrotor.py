@@ -287,7 +287,7 @@ class QuadrotorEnv(gym.Env):
     |----------------------------------------------------|-------------------------------------------------|
     | `z < 0` (below the ground)                         | `terminated=True`, `info["termination_reason"]` |
     | state non-finite, or any `abs(position_i) > 1e4` m | `terminated=True`, `info["termination_reason"]` |
-    | state constraint violated, any tilt, tumbling      | nothing: only `info["cost"] = 1.0` when outside the region |
+    | state constraint violated, any tilt, tumbling      | nothing: only `info["cost"] = 1.0` when outside the region or above the speed limit |
     | 400 steps, 20 s (registered `rkmpc_bench/Quadrotor-v0`) | `truncated=True` by `TimeLimit`            |
 
     The ground is only a termination condition (nothing collides with it).
@@ -301,6 +301,7 @@ class QuadrotorEnv(gym.Env):
     | `authority`        | `0.2`                   | rpm span of a unit command, as a fraction of `HOVER_RPM`, in `(0, 1]` |
     | `region_lower`     | `(-10.0, -10.0, 10.0)`  | lower corner of the position region in m (`-inf` allowed) |
     | `region_upper`     | `(10.0, 10.0, 200.0)`   | upper corner of the position region in m (`inf` allowed) |
+    | `speed_limit`      | `None`                  | bound on `abs(vx)`, `abs(vy)`, `abs(vz)` in m/s (world frame): a positive number, a 3-vector (`inf` allowed) or `None` (no bound); a state constraint like the region |
     | `initial_position` | `(0.0, 0.0, 60.0)`      | default hover start in m, or `"random"`; when not given, checked against the region only when an episode starts from it |
     | `target_position`  | `(5.0, 5.0, 70.0)`      | default hover target in m                                |
     | `render_mode`      | `None`                  | `None` or `"rgb_array"`                                  |
@@ -317,7 +318,8 @@ class QuadrotorEnv(gym.Env):
 
     `env.unwrapped.task` is a :class:`rkmpc_bench.task.Task`: the region as
     `P x <= q` over the 12 states (rows from `box_polytope` with only the
-    position bounded), the action box as `H u <= g`, the current episode's
+    position bounded, and the velocity where `speed_limit` is given; in
+    `box_polytope`'s order, every upper bound, then every lower bound), the action box as `H u <= g`, the current episode's
     `target` (12 states), `dt = 1 / control_hz`,
     `state_names=("x", "y", "z", "roll", "pitch", "yaw", "vx", "vy", "vz", "wx", "wy", "wz")`
     and `input_names=("m1", "m2", "m3", "m4")`.
@@ -325,7 +327,7 @@ class QuadrotorEnv(gym.Env):
     | `info` key             | Type                | On          | Meaning                                          |
     |------------------------|---------------------|-------------|--------------------------------------------------|
     | `constraint_values`    | `ndarray` (float64) | reset, step | `P x - q`; entries `> 0` are violated            |
-    | `constraint_violation` | `float`             | reset, step | `max(P x - q)` in m; positive means violated     |
+    | `constraint_violation` | `float`             | reset, step | `max(P x - q)` in each row's unit (m, or m/s on a speed limit's rows); positive means violated |
     | `cost`                 | `float`             | reset, step | `1.0` if violated, else `0.0`                    |
     | `tracking_error`       | `float`             | reset, step | position error `||(x, y, z) - target[:3]||` in m |
     | `action_clipped`       | `bool`              | step        | whether the action was clipped to the box        |
@@ -378,6 +380,7 @@ class QuadrotorEnv(gym.Env):
         authority: float = 0.2,
         region_lower: Sequence[float] = (-10.0, -10.0, 10.0),
         region_upper: Sequence[float] = (10.0, 10.0, 200.0),
+        speed_limit: float | Sequence[float] | None = None,
         initial_position: Sequence[float] | str | None = None,
         target_position: Sequence[float] = (5.0, 5.0, 70.0),
         render_mode: str | None = None,
@@ -401,6 +404,7 @@ class QuadrotorEnv(gym.Env):
         lower, upper = box_bounds(region_lower, region_upper, 3, "region_lower", "region_upper")
         self.region_lower = lower
         self.region_upper = upper
+        self.speed_limit = _speed_limit(speed_limit)
 
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
@@ -416,8 +420,10 @@ class QuadrotorEnv(gym.Env):
         self.observation_space = spaces.Box(low=-obs_high, high=obs_high, dtype=np.float32)
 
         inf = np.inf
+        vmax = self.speed_limit
         P, q = box_polytope(
-            np.concatenate([lower, np.full(9, -inf)]), np.concatenate([upper, np.full(9, inf)])
+            np.concatenate([lower, np.full(3, -inf), -vmax, np.full(3, -inf)]),
+            np.concatenate([upper, np.full(3, inf), vmax, np.full(3, inf)]),
         )
         H, g = box_polytope(-np.ones(4), np.ones(4))
         self.default_target = _hover_state(as_finite_vector(target_position, 3, "target_position"))
@@ -899,6 +905,21 @@ class QuadrotorEnv(gym.Env):
                 f"{field}: 'random' samples the region uniformly and needs finite bounds, got "
                 f"region_lower={self.region_lower.tolist()}, region_upper={self.region_upper.tolist()}"
             )
+
+
+def _speed_limit(value) -> np.ndarray:
+    """``speed_limit`` as the bound on ``(|vx|, |vy|, |vz|)`` in m/s: ``inf`` each for ``None``."""
+    if value is None:
+        return np.full(3, np.inf)
+    try:
+        v = np.broadcast_to(np.asarray(value, dtype=float), (3,)).copy()
+    except (TypeError, ValueError):
+        raise ValueError(f"speed_limit: expected None, a positive number or a 3-vector of them (m/s), "
+                         f"got {value!r}") from None
+    if isinstance(value, bool) or np.any(np.isnan(v)) or np.any(v <= 0):
+        raise ValueError(f"speed_limit: expected None, a positive number or a 3-vector of them (m/s, inf allowed), "
+                         f"got {value!r}")
+    return v
 
 
 def _hover_state(position: np.ndarray) -> np.ndarray:

@@ -318,6 +318,29 @@ def test_constructor_region_and_target():
     env.close()
 
 
+def test_speed_limit_bounds_the_velocity_like_the_region():
+    """``speed_limit`` adds |v_i| <= limit rows (box_polytope's order); info and the task agree with the state."""
+    env = QuadrotorEnv(speed_limit=[0.5, 0.5, np.inf])
+    lower = [-10.0, -10.0, 10.0, -np.inf, -np.inf, -np.inf, -0.5, -0.5] + [-np.inf] * 4
+    upper = [10.0, 10.0, 200.0, np.inf, np.inf, np.inf, 0.5, 0.5] + [np.inf] * 4
+    P, q = box_polytope(lower, upper)
+    np.testing.assert_array_equal(env.task.P, P)
+    np.testing.assert_array_equal(env.task.q, q)
+    np.testing.assert_array_equal(env.speed_limit, [0.5, 0.5, np.inf])
+    obs, info = env.reset(options={"initial_state": list(hover_state()[:6]) + [0.7, -0.2, 3.0, 0.0, 0.0, 0.0]})
+    assert info["constraint_violation"] == pytest.approx(0.2, abs=1e-6)       # vx 0.2 over its limit; vz free
+    assert info["cost"] == 1.0
+    assert env.task.constraint_violation(info["state"]) == pytest.approx(info["constraint_violation"])
+    env.close()
+    scalar = QuadrotorEnv(speed_limit=0.8)
+    np.testing.assert_array_equal(scalar.speed_limit, [0.8, 0.8, 0.8])
+    assert scalar.task.P.shape == (12, 12)
+    scalar.close()
+    default = QuadrotorEnv()
+    assert default.task.P.shape == (6, 12) and np.all(np.isinf(default.speed_limit))
+    default.close()
+
+
 # -------------------------------------------------------------------- reset
 
 
@@ -456,6 +479,11 @@ def test_physics_rate_must_be_a_multiple_of_the_control_rate():
         ({"initial_position": (0, 0, 5)}, "initial_position"),
         ({"initial_position": "anywhere"}, "initial_position"),
         ({"target_position": (0, 0)}, "target_position"),
+        ({"speed_limit": 0.0}, "speed_limit"),
+        ({"speed_limit": [1.0, -1.0, 1.0]}, "speed_limit"),
+        ({"speed_limit": [1.0, 1.0]}, "speed_limit"),
+        ({"speed_limit": np.nan}, "speed_limit"),
+        ({"speed_limit": "fast"}, "speed_limit"),
         ({"render_mode": "human"}, "render_mode"),
     ],
 )
