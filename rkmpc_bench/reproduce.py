@@ -70,6 +70,8 @@ REFERENCE: tuple[Entry, ...] = (
                                 _run("daqp_warm_quadrotor", "results/daqp_warm/quadrotor"))),
     Entry("results/quadrotor_unseen_seeds", (_run("quadrotor_unseen_seeds", "results/quadrotor_unseen_seeds"),)),
     Entry("results/target_near_onset", (_run("target_near_onset", "results/target_near_onset"),)),
+    Entry("results/online_scores", (_run("online_scores", "results/online_scores/duffing"),
+                                    _run("online_scores_vanderpol", "results/online_scores/vanderpol"))),
     Entry("results/quadrotor_model", (("python", "benchmarks/bench_quadrotor_model.py"),)),
     Entry("results/bench/vector_env.txt", (("python", "benchmarks/bench_vector_env.py"),)),
     Entry("results/bench/duffing_paper.csv",

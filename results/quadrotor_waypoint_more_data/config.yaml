@@ -153,6 +153,36 @@ controllers:
       name: CLARABEL
       options:
         max_iter: 50
+- name: oracle-nmpc
+  label: oracle-nmpc
+  params: {}
+  defaults:
+    d_x: 2
+    d_u: 2
+    horizon: 15
+    Q:
+    - 1.0
+    - 1.0
+    - 1.0
+    - 10.0
+    - 10.0
+    - 10.0
+    - 1.0
+    - 1.0
+    - 1.0
+    - 0.1
+    - 0.1
+    - 0.1
+    R: 0.1
+    relative:
+    - x
+    - y
+    - z
+    ridge: auto
+    solver:
+      name: CLARABEL
+      options:
+        max_iter: 50
 data:
   trajectories: 1
   steps: 300
@@ -200,5 +230,5 @@ description: ''
 run:
   kind: run
   partial: false
-  episodes: 40
-  episodes_planned: 40
+  episodes: 50
+  episodes_planned: 50

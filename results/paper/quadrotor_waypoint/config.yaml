@@ -164,6 +164,27 @@ controllers:
     - 0.1
     - 0.1
     R: 0.1
+- name: oracle-nmpc
+  label: oracle-nmpc
+  params: {}
+  defaults:
+    d_x: 2
+    d_u: 2
+    horizon: 15
+    Q:
+    - 1.0
+    - 1.0
+    - 1.0
+    - 10.0
+    - 10.0
+    - 10.0
+    - 1.0
+    - 1.0
+    - 1.0
+    - 0.1
+    - 0.1
+    - 0.1
+    R: 0.1
 data:
   trajectories: 5
   steps: 10
@@ -202,5 +223,5 @@ description: ''
 run:
   kind: run
   partial: false
-  episodes: 15
-  episodes_planned: 15
+  episodes: 18
+  episodes_planned: 18
