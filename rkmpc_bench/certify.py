@@ -82,7 +82,11 @@ is therefore achieved by the reported inputs ``inputs_violation``: applied
 to the env with ``env.step`` they give exactly this worst violation. Stage 2
 is re-simulated the same way; its inputs are accepted only if their
 re-simulated worst violation is ``<= max(v*, 0) + tau``, else the stage-1
-inputs stand in (``status_cost`` says so). ``oracle_cost`` and
+inputs stand in (``status_cost`` says so). IPOPT may stop with path
+constraints violated by up to its ``constr_viol_tol`` (``1e-4`` by default,
+more than ``tau``); a stage 2 rejected for that is solved once more from its
+own answer with the bound tightened by twice the excess (never beyond the
+middle of the room ``v*`` leaves), and accepted if that passes. ``oracle_cost`` and
 ``oracle_final_error = ||x_T - x_ref||`` are the re-simulated figures.
 
 **What is proved and what is not.** ``safe_feasible`` is a proof by
@@ -130,7 +134,7 @@ __all__ = [
 ]
 
 #: Version of the certificate computation; part of every cache key (bump it when results change).
-CERTIFY_VERSION = 2
+CERTIFY_VERSION = 3   # 3: stage 2 retried once at a tightened bound when IPOPT overshoots it
 
 #: Stage-2 tolerance ``tau`` on the worst violation (units of ``P x - q``): accepted stage-2 paths
 #: satisfy ``max_t max_i (P x_t - q)_i <= max(v*, 0) + tau`` on re-simulation.
@@ -668,6 +672,17 @@ def certify_scenario(model, task, x0, steps, Q, R, *, shooting: str = "substeps"
         U2, _, st, _ = tr.solve_cost(U_best, nlp_bound)
         X2 = rollout(U2)
         v2 = worst_violation(P, q, X2)
+        if not (v2 <= bound) and math.isfinite(v2) and v_star < nlp_bound:
+            # IPOPT stops with path constraints violated by up to its constr_viol_tol (1e-4 by default), more
+            # than tau: once, ask again for a bound tightened by twice the excess found, never past the middle
+            # of the room a path with v* leaves (so a feasible bound; measured: the quadrotor's speed limit,
+            # 3.2e-5 above the bound at the first solve)
+            tight = max(nlp_bound - 2.0 * (v2 - nlp_bound), 0.5 * (nlp_bound + v_star))
+            U3, _, st3, _ = tr.solve_cost(U2, tight)
+            X3 = rollout(U3)
+            v3 = worst_violation(P, q, X3)
+            if v3 <= bound:
+                U2, X2, v2, st = U3, X3, v3, f"{st3} (retried at bound {tight:.3g})"
         J2 = tracking_cost(X2, U2, target, Q, R)
         J1 = tracking_cost(X_best, U_best, target, Q, R)
         if not (v2 <= bound):

@@ -342,3 +342,32 @@ def test_cli_certify_writes_scenarios_csv(tmp_path, capsys):
     table = pd.read_csv(tmp_path / "res" / "scenarios.csv")
     assert table["scenario"].tolist() == ["case2"] and (tmp_path / "res" / "certificates.json").exists()
     assert main(["certify", str(tmp_path / "missing.yaml")]) == 2
+
+
+def test_stage2_overshooting_its_bound_is_retried_tightened(monkeypatch):
+    """IPOPT may stop with path constraints violated by up to its ``constr_viol_tol`` (1e-4), more than
+    ``tau``: such a stage 2 is solved once more at a tightened bound and accepted if that one passes.
+
+    The overshoot is made here by loosening the first stage-2 bound by 5e-5 (what IPOPT did on the
+    quadrotor's speed limit, 3.2e-5); ``target_near``'s cost-optimal path rides ``y_p <= 0.75``.
+    """
+    import rkmpc_bench.certify as certify
+
+    exp = replace(STRESS, episode_steps=SHORT_STEPS)
+    sc = next(s for s in exp.scenarios if s.name == "target_near")
+    env, model, task, x0 = _setup(exp, sc)
+    Q, R = exp.cost.matrices(task)
+    calls = []
+    original = certify._Transcription.solve_cost
+
+    def overshooting(self, U0, bound):
+        calls.append(bound)
+        return original(self, U0, bound + 5e-5 if len(calls) == 1 else bound)
+
+    monkeypatch.setattr(certify._Transcription, "solve_cost", overshooting)
+    cert = certify_scenario(model, task, x0, exp.episode_steps, Q, R, starts=("zero",))
+    assert cert.min_violation < -0.5 and len(calls) == 2
+    assert calls[0] == 0.0 and -1e-3 < calls[1] < 0.0                 # tightened by twice the overshoot
+    assert "retried at bound" in cert.status_cost
+    assert cert.oracle_violation <= cert.violation_bound
+    env.close()
