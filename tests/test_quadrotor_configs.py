@@ -128,3 +128,33 @@ def test_a_very_short_run_writes_the_standard_tables(which, tmp_path):
     assert (steps.groupby("controller").size() == exp.episode_steps + 1).all()
     assert np.allclose(steps.loc[steps["t"] == 0, ["x", "y", "z"]].to_numpy(), [0.0, 0.0, 60.0])
     assert res.summary is not None and len(res.summary) == len(labels)
+
+
+
+SPEED = CONFIGS / "quadrotor_speed_limit.yaml"
+
+
+def test_speed_limit_config_is_the_more_data_task_under_a_speed_limit(more, tmp_path):
+    """``quadrotor_speed_limit``: the more-data task and cost with the env's speed limit, which the task declares
+    (12 rows) and the runner scores; a very short run writes the standard tables."""
+    from rkmpc_bench import make_env
+
+    exp = load_config(SPEED)
+    assert exp.env.kwargs["speed_limit"] == [0.5, 0.5, 1.0]
+    assert exp.scenarios[0].initial_state == more.scenarios[0].initial_state
+    assert exp.scenarios[0].target == more.scenarios[0].target
+    assert exp.controllers[0].defaults["Q"] == more.controllers[0].defaults["Q"]
+    assert {c.name for c in exp.controllers} == {"nominal-kmpc", "rkmpc", "pid-hover", "oracle-nmpc"}
+    exp = _short(exp, steps=3, data={"trajectories": 1, "steps": 40})
+    run_experiment(exp, output_dir=tmp_path, progress=False, certify=False)
+    for name in TABLES:
+        assert (tmp_path / name).exists(), name
+    episodes = pd.read_csv(tmp_path / "episodes.csv")
+    assert episodes["error"].isna().all(), episodes["error"].tolist()
+    env = make_env(exp, exp.scenarios[0])
+    task = env.get_wrapper_attr("task")
+    env.close()
+    assert task.P.shape == (12, 12)
+    steps = pd.read_csv(tmp_path / "steps.csv")
+    x = steps[["x", "y", "z", "roll", "pitch", "yaw", "vx", "vy", "vz", "wx", "wy", "wz"]].to_numpy()
+    np.testing.assert_allclose(steps["violation"], (x @ task.P.T - task.q).max(axis=1), atol=1e-5)
