@@ -157,8 +157,8 @@ Guarantees and what they rest on
   err_t))``, so the level never asks for less coverage than offline. (The
   threshold itself can still fall below the offline quantile: the online
   scores join the pool, and small ones lower its ``1 - alpha`` quantile at
-  the same level; ``online_scores`` below.) The clipped update is at most the unclipped one, so summing it
-  keeps ``mean_t err_t - alpha <= (alpha_1 - alpha_{n+1}) / (gamma n)``: the
+  the same level; ``online_scores`` below.) The clipped update is at most
+  the unclipped one, so summing it keeps ``mean_t err_t - alpha <= (alpha_1 - alpha_{n+1}) / (gamma n)``: the
   bound on miscoverage holds as before, only the one on over-coverage is
   given up. Why: ACI scores a segment along the inputs that were *applied*,
   while a plan's tube must also hold along its own later inputs, which are
@@ -180,8 +180,8 @@ Guarantees and what they rest on
   ``offline_floor``): online scores can then only widen the tube. The
   miscoverage bound above holds for both: the identity is algebra on the
   level, whatever the thresholds, and the floor only raises them, so the
-  level's bounds stand; ``"widen"`` also keeps the offline marginal statement, at the price
-  of never narrowing where the closed loop is easy.
+  level's bounds stand; ``"widen"`` also keeps the offline marginal
+  statement, at the price of never narrowing where the closed loop is easy.
 * **Beyond the largest score** (our extension, counted in the tables as
   ``aci_capped_steps``). When ``1 - alpha_t`` exceeds the finite-sample level
   ``n / (n + 1)`` of the ``n`` scores, ACI's threshold is ``+inf``: an

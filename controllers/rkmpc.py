@@ -195,7 +195,8 @@ from .distance import DISTANCES
 from .mpc import KoopmanMPC, assign, matrix_sqrt
 from .layers import LayerNumbers, TubeLayers, largest_feasible, pair_certificate
 from .solvers import QPData, SolverSettings
-from .conformal import (CALIBRATION_SEGMENTS, CONFORMAL_SHAPES, ONLINE_SCORES, CalibratedTube, heldout_records, prediction_skill, scaled_distance)
+from .conformal import (CALIBRATION_SEGMENTS, CONFORMAL_SHAPES, ONLINE_SCORES, CalibratedTube, heldout_records,
+                        prediction_skill, scaled_distance)
 from .tube import LIPSCHITZ, LipschitzTube, opposite_row_pairs
 
 __all__ = ["RobustKoopmanMPC", "FALLBACK_LAYERS", "FORMULATIONS", "TUBES", "LayerProblem"]
@@ -468,7 +469,8 @@ class RobustKoopmanMPC(KoopmanMPC):
             self.calibrated_tube_ = CalibratedTube(self.alpha, self.aci_gamma, self.conformal_shape,
                                                    self.conformal_floor, self.aci_tracking,
                                                    self.aci_narrowing, self.conformal_calibration,
-                                                   self.online_scores).fit(m, dataset.task.P, self.ridge_, self.horizon, segments=segments)
+                                                   self.online_scores,
+                                                   ).fit(m, dataset.task.P, self.ridge_, self.horizon, segments=segments)
 
     def _fit_terminal(self, dataset) -> None:
         from .terminal import robust_invariant_ellipsoid

@@ -319,7 +319,8 @@ class QuadrotorEnv(gym.Env):
     `env.unwrapped.task` is a :class:`rkmpc_bench.task.Task`: the region as
     `P x <= q` over the 12 states (rows from `box_polytope` with only the
     position bounded, and the velocity where `speed_limit` is given; in
-    `box_polytope`'s order, every upper bound, then every lower bound), the action box as `H u <= g`, the current episode's
+    `box_polytope`'s order, every upper bound, then every lower bound), the
+    action box as `H u <= g`, the current episode's
     `target` (12 states), `dt = 1 / control_hz`,
     `state_names=("x", "y", "z", "roll", "pitch", "yaw", "vx", "vy", "vz", "wx", "wy", "wz")`
     and `input_names=("m1", "m2", "m3", "m4")`.

@@ -86,8 +86,9 @@ inputs stand in (``status_cost`` says so). IPOPT may stop with path
 constraints violated by up to its ``constr_viol_tol`` (``1e-4`` by default,
 more than ``tau``); a stage 2 rejected for that is solved once more from its
 own answer with the bound tightened by twice the excess (never beyond the
-middle of the room ``v*`` leaves), and accepted if that passes. ``oracle_cost`` and
-``oracle_final_error = ||x_T - x_ref||`` are the re-simulated figures.
+middle of the room ``v*`` leaves), and accepted if that passes.
+``oracle_cost`` and ``oracle_final_error = ||x_T - x_ref||`` are the
+re-simulated figures.
 
 **What is proved and what is not.** ``safe_feasible`` is a proof by
 construction (for an exact model): the inputs exist and are stored.
