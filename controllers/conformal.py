@@ -158,7 +158,8 @@ Guarantees and what they rest on
   threshold itself can still fall below the offline quantile: the online
   scores join the pool, and small ones lower its ``1 - alpha`` quantile at
   the same level; ``online_scores`` below.) The clipped update is at most
-  the unclipped one, so summing it keeps ``mean_t err_t - alpha <= (alpha_1 - alpha_{n+1}) / (gamma n)``: the
+  the unclipped one, so summing it keeps
+  ``mean_t err_t - alpha <= (alpha_1 - alpha_{n+1}) / (gamma n)``: the
   bound on miscoverage holds as before, only the one on over-coverage is
   given up. Why: ACI scores a segment along the inputs that were *applied*,
   while a plan's tube must also hold along its own later inputs, which are
