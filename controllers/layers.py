@@ -22,6 +22,8 @@ with the surrogate states eliminated, ``vec(S) = free + pred vec(U)``:
                 constraint
 ``soft-tube``   (6d), untightened state rows hard, tightened rows hard at
                 step 1 and with slack ``sig >= 0`` (exact L1 penalty) after
+``elastic-tube`` (6d), untightened state rows hard, tightened rows with slack
+                ``sig_e >= 0`` (exact L1 penalty) at every step
 ``nominal``     (6d), untightened state rows hard
 ``soft``        (6d), untightened state rows with slack ``nu >= 0`` (exact L1
                 penalty)
@@ -44,7 +46,10 @@ from .solvers import ConeData, QPData
 __all__ = ["TUBE_LAYERS", "LayerNumbers", "TubeLayers", "largest_feasible", "pair_certificate"]
 
 #: The layers whose state rows carry the tube.
-TUBE_LAYERS = ("", "tube-prefix", "soft-tube")
+TUBE_LAYERS = ("", "tube-prefix", "soft-tube", "elastic-tube")
+
+#: The tube layers whose tube is (partly) soft: they also hold the untightened state rows hard.
+SOFT_TUBE_LAYERS = ("soft-tube", "elastic-tube")
 
 
 @dataclass
@@ -107,7 +112,8 @@ class TubeLayers:
     distance : Distance or None
         The Lipschitz tube's distance part (:mod:`controllers.distance`).
     tube_penalty, slack_penalty : float
-        The exact L1 penalties of ``sig`` / ``sig_T`` (``soft-tube``) and ``nu`` (``soft``).
+        The exact L1 penalties of ``sig`` / ``sig_T`` (``soft-tube``), ``sig_e``
+        (``elastic-tube``) and ``nu`` (``soft``).
 
     The constant blocks (task and horizon only) are made once per instance
     (:meth:`const`); a new task or fit makes a new instance.
@@ -140,12 +146,14 @@ class TubeLayers:
 
         * cost: ``u' H u + f' u + c0`` plus the exact L1 penalties
           ``slack_penalty sum(nu)`` (``soft``) and ``tube_penalty sum(sig)
-          (+ sig_T)`` (``soft-tube``);
+          (+ sig_T)`` (``soft-tube``; ``sum(sig_e)``, ``elastic-tube``);
         * ``H u_t <= g`` (6d); the state rows ``X = (I_T kron P C)(free[N:] +
           pred[N:] u)`` against ``q``, tightened by ``Gamma`` in the tube
           layers (12): ``Gamma = W s`` (Lipschitz), ``gamma`` (+ ``W s``
           with the incremental shape), the first step hard and the rest with
-          slack ``sig >= 0`` (``soft-tube``), or with slack ``nu >= 0`` (``soft``);
+          slack ``sig >= 0`` (``soft-tube``), every step with slack ``sig_e >=
+          0`` (``elastic-tube``; both also hold the untightened rows hard), or
+          with slack ``nu >= 0`` (``soft``);
         * distances (Lipschitz tube, the distance part's ``numeric_rows``): ``s_j >=
           ||[S_j - psi_tr_j; u_j - u_tr_j]||``; incremental shape: ``s_j >=
           ||([S_j; u_j] - z_prev) / scale||_inf`` as ``2 (N + m)`` rows each;
@@ -207,6 +215,8 @@ class TubeLayers:
                 add(name, size, sign)
         if n_s and layer == "soft-tube" and T > 1:
             add("sig", n_s * (T - 1))
+        if n_s and layer == "elastic-tube":
+            add("sig_e", n_s * T)
         if n_s and layer == "soft":
             add("nu", n_s * T)
         if fl.terminal and layer != "":
@@ -233,7 +243,7 @@ class TubeLayers:
         tight = layer in TUBE_LAYERS and (fl.conformal or fl.tube)
         count = self.task.H.shape[0] * T
         if n_s:
-            count += n_s * T * (2 if layer == "soft-tube" and tight else 1)
+            count += n_s * T * (2 if layer in SOFT_TUBE_LAYERS and tight else 1)
         if fl.incremental:
             count += 2 * (self.C.shape[1] + self.n_in) * T
         return count
@@ -271,7 +281,7 @@ class TubeLayers:
             if fl.incremental or fl.tube:
                 W = nums.W_pre if fl.prefix else nums.W
             tight = layer in TUBE_LAYERS and (fl.conformal or fl.tube)
-            if layer == "soft-tube" and tight:
+            if layer in SOFT_TUBE_LAYERS and tight:
                 G = rows(n_s * T)                         # untightened, hard
                 G[:, :nu_] = Xu
             G = rows(n_s * T)
@@ -283,6 +293,9 @@ class TubeLayers:
                 if layer == "soft-tube" and T > 1:
                     i, j = layout["sig"]
                     G[n_s:, i:j] = -np.eye(n_s * (T - 1))
+                if layer == "elastic-tube":
+                    i, j = layout["sig_e"]
+                    G[:, i:j] = -np.eye(n_s * T)
             if layer == "soft":
                 i, j = layout["nu"]
                 G[:, i:j] = -np.eye(n_s * T)
@@ -315,7 +328,7 @@ class TubeLayers:
             if fl.conformal:
                 gam_c = (nums.gamma_pre if fl.prefix else nums.gamma).ravel(order="F")
             tight = layer in TUBE_LAYERS and (fl.conformal or fl.tube)
-            if layer == "soft-tube" and tight:
+            if layer in SOFT_TUBE_LAYERS and tight:
                 h_rows.append(qT - Xc)
             h = qT - Xc
             if tight:
@@ -335,7 +348,8 @@ class TubeLayers:
         H[:nu_, :nu_] = 2.0 * nums.hessian
         f = np.zeros(n)
         f[:nu_] = nums.gradient
-        for name, pen in (("sig", self.tube_penalty), ("nu", self.slack_penalty), ("sig_T", self.tube_penalty)):
+        for name, pen in (("sig", self.tube_penalty), ("sig_e", self.tube_penalty), ("nu", self.slack_penalty),
+                          ("sig_T", self.tube_penalty)):
             if name in layout:
                 i, j = layout[name]
                 f[i:j] = pen

@@ -60,6 +60,9 @@ What differs from RK-MPC as printed (``rkmpc-paper``), and why:
                    (:meth:`RobustKoopmanMPC._solve_prefix`)
    ``soft-tube``   tube constraints hard at the first step, soft (exact L1
                    penalty) afterwards; untightened constraints hard
+   ``elastic-tube`` tube constraints soft (exact L1 penalty) at every step;
+                   untightened constraints hard: feasible wherever
+                   ``nominal`` is, and its plan when the tube holds
    ``nominal``     untightened constraints alone, hard (no tube)
    ``shifted-tube`` the previous plan shifted by one step, if its next state
                    keeps the one-step tube (no solve;
@@ -118,6 +121,27 @@ What differs from RK-MPC as printed (``rkmpc-paper``), and why:
    crossed ``y_p <= 0.75`` by up to 0.42, against none): penalising the tube
    makes the plan stay near the data, i.e. not brake, exactly when braking is
    what keeps the state safe (README, results). It stays available.
+
+   **When the one-step test is too short** (``results/recovery``, README).
+   The one-step test of ``tube-prefix`` is myopic on a system whose inputs
+   need several steps to act on a constraint row: the quadrotor's horizontal
+   speed (motor commands -> body rates -> attitude -> acceleration). Under
+   its speed limit (``configs/quadrotor_speed_limit.yaml``) the untightened
+   plan passes the test while it accelerates towards the limit; when the test
+   fails, braking within the tube is no longer possible (no prefix ``K >= 1``
+   is feasible), the standalone ``nominal`` layer plans along the limit
+   itself, and every run violates (by the model's one-step error, up to
+   0.018 m/s). Three options change that; none is the default, because each
+   costs something on Duffing where the default meets its goals:
+
+   * ``nominal_test_steps = k``: the untightened plan passes only if its first
+     ``k`` states keep the tube (:meth:`_tube_kept`);
+   * ``prefix_search="longest"``: always the longest feasible prefix;
+   * the ``elastic-tube`` layer in place of ``nominal`` after the prefix: the
+     plan that violates the tube least (an exact L1 penalty at every step,
+     the untightened constraints hard). Its violation is at most that of the
+     untightened plan: both minimise over the same set, the elastic one
+     ``J + rho v`` with ``J >= J_nominal`` (tested).
 
 8. **Calibrated tubes, the default.** ``tube="conformal"`` (default)
    replaces the Lipschitz tube by back-offs calibrated on held-out multi-step
@@ -193,7 +217,7 @@ from rkmpc_bench.validation import nonnegative_scalar
 from .base import StepStats
 from .distance import DISTANCES
 from .mpc import KoopmanMPC, assign, matrix_sqrt
-from .layers import LayerNumbers, TubeLayers, largest_feasible, pair_certificate
+from .layers import TUBE_LAYERS, LayerNumbers, TubeLayers, largest_feasible, pair_certificate
 from .solvers import QPData, SolverSettings
 from .conformal import (CALIBRATION_SEGMENTS, CONFORMAL_SHAPES, ONLINE_SCORES, CalibratedTube, heldout_records,
                         prediction_skill, scaled_distance)
@@ -202,7 +226,7 @@ from .tube import LIPSCHITZ, LipschitzTube, opposite_row_pairs
 __all__ = ["RobustKoopmanMPC", "FALLBACK_LAYERS", "FORMULATIONS", "TUBES", "LayerProblem"]
 
 #: The slack layers tried in order when the robust problem is infeasible.
-FALLBACK_LAYERS = ("", "tube-prefix", "soft-tube", "nominal", "shifted-tube", "soft")
+FALLBACK_LAYERS = ("", "tube-prefix", "soft-tube", "elastic-tube", "nominal", "shifted-tube", "soft")
 
 #: The layers that have no problem of their own (nothing is solved for them).
 UNSOLVED_LAYERS = ("shifted-tube",)
@@ -213,6 +237,10 @@ SAFE_REQUEST = "safe"
 
 #: The default order of the slack layers per tube (item 7): the tube-prefix layer was measured with the calibrated tube.
 DEFAULT_FALLBACK = {"conformal": ("tube-prefix", "nominal", "shifted-tube", "soft"), "lipschitz": ("nominal", "soft")}
+
+#: How the tube-prefix layer starts (its method's docstring): the untightened plan when its next state keeps the
+#: one-step tube, else the longest prefix (``"nominal-first"``); or always the longest feasible prefix (``"longest"``).
+PREFIX_SEARCHES = ("nominal-first", "longest")
 
 #: How the problems are formulated and solved: the numeric layer (condensed data from numpy, the default), or
 #: CVXPY with the surrogate trajectory as variables (``"cvxpy"``, the printed form; ``"sparse"`` is the same)
@@ -270,12 +298,22 @@ class RobustKoopmanMPC(KoopmanMPC):
     slack_penalty : float
         Weight of the exact L1 penalty on softened constraints.
     tube_penalty : float, optional
-        Penalty on the tube slack in the ``soft-tube`` layer (default ``slack_penalty``).
+        Penalty on the tube slack in the ``soft-tube`` and ``elastic-tube``
+        layers (default ``slack_penalty``).
     online_lipschitz : bool, optional
         Let online data raise ``L`` (item 4; default true); ``False`` keeps the offline value.
-    fallback_layers : sequence of {"tube-prefix", "soft-tube", "nominal", "shifted-tube", "soft"}, optional
+    fallback_layers : sequence of {"tube-prefix", "soft-tube", "elastic-tube", "nominal", "shifted-tube", "soft"}, optional
         Order of the fallback layers (item 7); default ``tube-prefix, nominal,
         shifted-tube, soft`` with the calibrated tube, ``nominal, soft`` with the Lipschitz tube.
+    prefix_search : {"nominal-first", "longest"}
+        How the ``tube-prefix`` layer starts (:meth:`_solve_prefix`):
+        ``"nominal-first"`` (default) passes the untightened plan on when its
+        next state keeps the one-step tube, else searches the longest
+        feasible prefix; ``"longest"`` always searches it.
+    nominal_test_steps : int
+        With ``"nominal-first"``: how many of the untightened plan's states
+        must keep the tube for it to pass (default 1, the one-step test;
+        more needs the calibrated tube).
     online_ridge : {"adaptive", "fixed"}
         With ``online="refit"``: re-apply the ridge rule to every refit
         (``"adaptive"``, the ridge only grows) or keep the offline ridge.
@@ -354,7 +392,8 @@ class RobustKoopmanMPC(KoopmanMPC):
                  formulation: str | None = None, qp_solver="DAQP", tube: str = "conformal", alpha: float = 0.05,
                  aci_gamma="auto", untrusted: str = "auto", conformal_shape: str = "incremental",
                  conformal_floor: float = 0.1, safe_default: str = "auto", aci_tracking: float = 0.1,
-                 aci_narrowing: bool = False, conformal_calibration: str = "longest", online_scores: str = "pool"):
+                 aci_narrowing: bool = False, conformal_calibration: str = "longest", online_scores: str = "pool",
+                 prefix_search: str = "nominal-first", nominal_test_steps: int = 1):
         super().__init__(d_x=d_x, d_u=d_u, ridge=ridge, history=history, horizon=horizon, Q=Q, R=R,
                          solver=SolverSettings.parse(solver, "solver", "CLARABEL"),   # a mapping without name: ours
                          relative=relative, formulation=formulation)
@@ -392,6 +431,17 @@ class RobustKoopmanMPC(KoopmanMPC):
         if any(layer not in FALLBACK_LAYERS[1:] for layer in layers) or len(set(layers)) != len(layers):
             raise ValueError(f"fallback_layers: expected distinct names from {list(FALLBACK_LAYERS[1:])}, got {fallback_layers!r}")
         self.fallback_layers = layers
+        if prefix_search not in PREFIX_SEARCHES:
+            raise ValueError(f"prefix_search: expected one of {list(PREFIX_SEARCHES)}, got {prefix_search!r}")
+        self.prefix_search = prefix_search
+        if not (isinstance(nominal_test_steps, (int, np.integer)) and not isinstance(nominal_test_steps, bool)
+                and 1 <= nominal_test_steps <= horizon):
+            raise ValueError(f"nominal_test_steps: expected an integer in [1, horizon = {horizon}], "
+                             f"got {nominal_test_steps!r}")
+        if nominal_test_steps > 1 and tube != "conformal":
+            raise ValueError("nominal_test_steps: only the calibrated tube tests more than one step "
+                             f"(tube: conformal), got tube {tube!r}")
+        self.nominal_test_steps = int(nominal_test_steps)
         if qp_solver is not None:
             qp_solver = self._checked_solver(qp_solver, "qp_solver", "DAQP")
             if qp_solver.name == "DAQP":
@@ -584,7 +634,7 @@ class RobustKoopmanMPC(KoopmanMPC):
             cost = cp.sum_squares(self.hess_half_ @ u) + self.grad_ @ u + self.cost0_  # = the cost below
         else:
             cost = cp.sum_squares(Qh @ (C @ S[:, 1:] - self.x_ref_)) + cp.sum_squares(Rh @ (U - self.u_ref_))
-        tubed = ("", "tube-prefix", "soft-tube")
+        tubed = TUBE_LAYERS
         conformal = self.tube == "conformal" and layer in tubed and n_s > 0
         tube = (self.tube == "lipschitz" and layer in tubed
                 and (n_s > 0 or bool(self.terminal_feasible_)))
@@ -621,6 +671,11 @@ class RobustKoopmanMPC(KoopmanMPC):
                     cons.append(X[:, 1:] + Gamma[:, 1:] <= qT[:, 1:] + sig)
                     cost = cost + self.tube_penalty * cp.sum(sig)
                     slacks.append(sig)
+            elif layer == "elastic-tube":
+                sig = cp.Variable((n_s, T), nonneg=True, name="elastic_slack")
+                cons += [X <= qT, X + Gamma <= qT + sig]                       # untightened hard, tube soft
+                cost = cost + self.tube_penalty * cp.sum(sig)
+                slacks.append(sig)
             elif layer == "nominal":
                 cons.append(X <= qT)                                          # untightened (6e), hard
             else:                                                             # soft: exact L1 penalty
@@ -864,7 +919,7 @@ class RobustKoopmanMPC(KoopmanMPC):
             self._before_solve(lp, psi)
             if layer == "tube-prefix":
                 status, t_solve, prefix_k, lp, status_n = self._solve_prefix(lp, psi)
-                nominal_failed = not self.solved(status_n)
+                nominal_failed = status_n is not None and not self.solved(status_n)
                 layer = lp.layer                  # "nominal" when the untightened plan keeps the one-step tube
             else:
                 status, t_solve = self._solve_layer(lp, psi)
@@ -882,7 +937,7 @@ class RobustKoopmanMPC(KoopmanMPC):
         backoffs = np.zeros((self.horizon + 1, n_s))
         if conformal:
             self._start_segment(psi)
-            if n_s and layer in ("", "tube-prefix", "soft-tube"):
+            if n_s and layer in TUBE_LAYERS:
                 backoffs[1:] = self._gamma_value.T
                 if self.z_prev_ is not None:   # the plan's own incremental tube (W >= 0: the least s is the plan's)
                     s_plan = scaled_distance(np.vstack([S[:, :-1], U]).T, self.z_prev_.value,
@@ -979,7 +1034,9 @@ class RobustKoopmanMPC(KoopmanMPC):
         for ``k <= K`` only, which is what the runner's tube check checks).
         Returns ``(status, solver time, K, the layer that answered, the
         nominal problem's status)``; ``K = 0`` when the nominal plan answered
-        or no ``K >= 1`` is feasible.
+        or no ``K >= 1`` is feasible. With ``prefix_search="longest"`` the
+        nominal plan is not tried first (nor solved: its status is ``None``)
+        and the longest feasible prefix always answers.
 
         Why the nominal plan first: measured on seeds 0-19 (module docstring,
         item 7), the longest prefix alone made Van der Pol safe but steered
@@ -989,13 +1046,17 @@ class RobustKoopmanMPC(KoopmanMPC):
         plan would put the next state at risk.
         """
         T = self.horizon
-        nominal = self.layers_["nominal"]
-        self._before_solve(nominal, psi)
-        status_n, t_n = self._solve_layer(nominal, psi)
-        t_n = t_n if np.isfinite(t_n) else 0.0
-        if self.solved(status_n):
+        status_n, t_n = None, 0.0                     # "longest": the nominal problem is not solved here
+        if self.prefix_search == "nominal-first":
+            nominal = self.layers_["nominal"]
+            self._before_solve(nominal, psi)
+            status_n, t_n = self._solve_layer(nominal, psi)
+            t_n = t_n if np.isfinite(t_n) else 0.0
+        if status_n is not None and self.solved(status_n):
             U = self._layer_solution(nominal)[0]
-            if self._one_step_safe(psi, U, self._surrogate_value(U, nominal)):
+            S = self._surrogate_value(U, nominal)
+            if (self._one_step_safe(psi, U, S) if self.nominal_test_steps == 1
+                    else self._tube_kept(U, S, self.nominal_test_steps)):
                 return status_n, t_n, 0, nominal, status_n
         n_s = max(self.task_.P.shape[0], 1)
         W = getattr(self, "_W_value", None)
@@ -1106,6 +1167,25 @@ class RobustKoopmanMPC(KoopmanMPC):
             z0_tr = np.concatenate([self.psi_tr_.value[:, 0], self.u_tr_.value[:, 0]])
             g1 = np.linalg.norm(task.P @ self.model_.C_ @ self.model_.E_, axis=1) * self.L_ * np.linalg.norm(z0 - z0_tr)
         return bool(np.all(x1 + g1 <= task.q + 1e-9))
+
+    def _tube_kept(self, U, S, k: int) -> bool:
+        """Whether plan ``(U, S)`` keeps its own calibrated tube at its first ``k`` steps (``k = 1``: :meth:`_one_step_safe`).
+
+        ``p_i' C S_j + Gamma_{i,j} <= q_i`` for ``j <= k`` with the plan's
+        back-offs as reported (``gamma + W s`` with the plan's own distances
+        under the incremental shape); the tube-prefix layer's test with
+        ``nominal_test_steps = k``.
+        """
+        task = self.task_
+        n_s = task.P.shape[0]
+        if not n_s:
+            return True
+        gamma = self._gamma_value[:, :k]
+        if self.z_prev_ is not None and self._incremental_now():
+            s = scaled_distance(np.vstack([S[:, :-1], U]).T, self.z_prev_.value, self.calibrated_tube_.scale_)
+            gamma = gamma + (self._W_value @ s).reshape((n_s, self.horizon), order="F")[:, :k]
+        X = task.P @ self.model_.C_ @ S[:, 1:k + 1]
+        return bool(np.all(X + gamma <= task.q[:, None] + 1e-9))
 
     def reset(self, obs, task) -> None:
         super().reset(obs, task)
@@ -1273,7 +1353,7 @@ class RobustKoopmanMPC(KoopmanMPC):
         x = res.x
         a, b = layout["u"]
         U = x[a:b].reshape((self.model_.B_.shape[1], self.horizon), order="F")
-        slack = float(sum(np.sum(x[i:j]) for name, (i, j) in layout.items() if name in ("sig", "nu", "sig_T")))
+        slack = float(sum(np.sum(x[i:j]) for name, (i, j) in layout.items() if name in ("sig", "sig_e", "nu", "sig_T")))
         return U, float(res.objective), slack
 
     def layer_data(self, layer: str):

@@ -103,7 +103,7 @@ def test_tube_layers_reuse_the_matrix_only_for_the_same_numbers():
     kept = fresh()
     nums = _numbers(rng, N, m, T, n_s)
     kept.prepare("", nums)
-    for layer in ("", "tube-prefix", "soft-tube", "nominal", "soft"):
+    for layer in ("", "tube-prefix", "soft-tube", "elastic-tube", "nominal", "soft"):
         _same_data(kept.data(layer, nums), fresh().data(layer, nums))
     # a new step: new free response and gradient with the same model -> the kept matrix, new right side
     step = replace(nums, free=rng.normal(size=nums.free.shape), gradient=rng.normal(size=nums.gradient.shape),
@@ -116,7 +116,7 @@ def test_tube_layers_reuse_the_matrix_only_for_the_same_numbers():
     first = replace(step, z_prev=None)
     for other in (refit, weights, first):
         _same_data(kept.data("", other), fresh().data("", other))
-        for layer in ("tube-prefix", "nominal", "soft-tube", "soft"):   # some derived from the robust layer's matrix
+        for layer in ("tube-prefix", "nominal", "soft-tube", "elastic-tube", "soft"):   # some from the robust matrix
             _same_data(kept.data(layer, other), fresh().data(layer, other))
     prefix = replace(refit, W_pre=refit.W_pre * 0.5)                   # a new prefix K: new weights, same model
     kept.data("", prefix)

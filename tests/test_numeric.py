@@ -145,7 +145,7 @@ def _rkmpc(**kw):
     from rkmpc_bench.controllers.rkmpc import RobustKoopmanMPC
 
     return RobustKoopmanMPC(d_x=3, d_u=3, horizon=10, Q=[1.0, 1.0], R=0.01,
-                            fallback_layers=("tube-prefix", "soft-tube", "nominal", "soft"), **kw)
+                            fallback_layers=("tube-prefix", "soft-tube", "elastic-tube", "nominal", "soft"), **kw)
 
 
 @pytest.mark.parametrize("tube", ["conformal", "lipschitz"])
@@ -153,7 +153,7 @@ def _rkmpc(**kw):
 def test_rkmpc_every_layer_matches_cvxpy(duffing, tube, scenario):
     seen = {}
     c = _run(duffing, lambda: _rkmpc(tube=tube), scenario, 12, _layers_check(seen))
-    assert set(seen) == {"", "tube-prefix", "soft-tube", "nominal", "soft"}
+    assert set(seen) == {"", "tube-prefix", "soft-tube", "elastic-tube", "nominal", "soft"}
     assert "optimal" in seen[""] + seen["nominal"]
     if tube == "lipschitz":
         data, _ = c.layer_data("")

@@ -314,6 +314,115 @@ def test_tube_prefix_layer_keeps_the_tube_for_the_largest_feasible_number_of_ste
     assert seen >= 3 and kept >= 1, (seen, kept)
 
 
+def _tube_violation(c, U, S) -> float:
+    """``sum_{i,k} max(0, p_i' C S_k + Gamma_{i,k} - q_i)`` with the plan's own incremental back-offs (rkmpc's report)."""
+    from rkmpc_bench.controllers.conformal import scaled_distance
+    task, T = c.task_, c.horizon
+    n_s = task.P.shape[0]
+    s = scaled_distance(np.vstack([S[:, :-1], U]).T, c.z_prev_.value, c.calibrated_tube_.scale_)
+    Gamma = c._gamma_value + (c._W_value @ s).reshape((n_s, T), order="F")
+    X = task.P @ c.model_.C_ @ S[:, 1:]
+    return float(np.sum(np.maximum(0.0, X + Gamma - task.q[:, None])))
+
+
+@pytest.mark.parametrize("formulation", ["numeric", "condensed"])
+def test_elastic_tube_violates_the_tube_no_more_than_the_untightened_plan(formulation):
+    """The elastic-tube layer (item 7) minimises cost + rho * (tube violation) over the nominal layer's feasible set.
+
+    So, at every step, from the same numbers: it is feasible exactly when ``nominal`` is, its plan keeps the
+    untightened constraints, and its tube violation is at most that of the nominal plan (``J_e + rho v_e <=
+    J_n + rho v_n`` with ``J_e >= J_n``); where the robust layer is feasible its violation is zero up to
+    ``(J_r - J_n) / rho``. Checked on Duffing's weak actuator, whose tube is infeasible at the first steps.
+    """
+    env, ds, x0, tgt = _duffing(2, 0, max_force=2.0)
+    layers = ("tube-prefix", "elastic-tube", "shifted-tube", "soft")
+    c = RobustKoopmanMPC(formulation=formulation, prefix_search="longest", fallback_layers=layers).fit(ds)
+    obs, _ = env.reset(options={"initial_state": x0, "target": tgt})
+    c.reset(obs, env.unwrapped.task)
+    task = env.unwrapped.task
+    checked = positive = 0
+    kinds = set()
+    for t in range(40):
+        u = c.act(obs)
+        kinds.add(c.last_stats.fallback)
+        if c._incremental_now():
+            psi = c.psi0_.value
+            plans = {}
+            for name in ("nominal", "elastic-tube", ""):
+                lp = c.layers_[name]
+                status, _ = c._solve_layer(lp, psi)
+                if c.solved(status):
+                    U = c._layer_solution(lp)[0]
+                    plans[name] = (U, c._surrogate_value(U, lp))
+            assert ("nominal" in plans) == ("elastic-tube" in plans)
+            if "nominal" in plans:
+                U, S = plans["elastic-tube"]
+                assert np.all(task.P @ c.model_.C_ @ S[:, 1:] <= task.q[:, None] + 1e-6)   # untightened, hard
+                v_e, v_n = _tube_violation(c, U, S), _tube_violation(c, *plans["nominal"])
+                assert v_e <= v_n + 1e-6 * (1.0 + v_n), (t, v_e, v_n)
+                if "" in plans:
+                    assert v_e <= 1e-4, (t, v_e)
+                checked += 1
+                positive += v_n > 1e-6
+        obs, *_ = env.step(u)
+    assert checked >= 20 and positive >= 3, (checked, positive)
+    assert "nominal" not in kinds          # "longest": the tube-prefix layer never passes the untightened plan on
+
+
+def _vdp_setpoint(**kw):
+    """Van der Pol's set-point change (10 x 20 samples, 20-step horizon), reset: its tube is infeasible at first."""
+    env = gym.make("rkmpc_bench/VanDerPol-v0", dt=0.05, substeps=5)
+    opts = {"initial_state": [-0.5, 0.0], "target": [0.5, 0.0]}
+    c = RobustKoopmanMPC(horizon=20, **kw).fit(collect(env, 10, 20, 0, reset_options=opts))
+    obs, _ = env.reset(seed=0, options=opts)
+    c.reset(obs, env.unwrapped.task)
+    return env, c, obs
+
+
+def test_longest_prefix_search_always_answers_with_the_longest_feasible_prefix():
+    env, c, obs = _vdp_setpoint(prefix_search="longest")
+    seen = 0
+    for t in range(12):
+        u = c.act(obs)
+        st = c.last_stats
+        if st.fallback == "nominal" and c._incremental_now():
+            assert not _prefix_feasible(c, 1)   # only where no prefix holds: never the untightened plan first
+        if st.fallback == "tube-prefix" and c._incremental_now():
+            K = st.extra["tube_steps"]
+            assert _prefix_feasible(c, K) and not _prefix_feasible(c, K + 1)
+            seen += 1
+        obs, *_ = env.step(u)
+    assert seen >= 5
+    with pytest.raises(ValueError, match="prefix_search: expected one of"):
+        RobustKoopmanMPC(prefix_search="shortest")
+
+
+def test_nominal_test_steps_passes_the_untightened_plan_only_when_its_first_states_keep_the_tube():
+    """``nominal_test_steps = k``: the tube-prefix layer's nominal answer keeps the plan's own tube at its first k
+    steps; with k = 1 the k-step test is the one-step test, step for step."""
+    env, c, obs = _vdp_setpoint(nominal_test_steps=4)
+    passed = 0
+    for t in range(40):
+        u = c.act(obs)
+        st = c.last_stats
+        if st.planned_inputs is not None and c._last_S is not None:
+            U = st.planned_inputs.T
+            S = c._last_S
+            assert c._tube_kept(U, S, 1) == c._one_step_safe(c.psi0_.value, U, S)
+            if st.fallback == "nominal" and st.extra["tube_steps"] == 0 and c._incremental_now():
+                if c._tube_kept(U, S, 4):
+                    passed += 1
+                else:        # the standalone nominal layer: no prefix of the tube was feasible
+                    assert not _prefix_feasible(c, 1)
+        obs, *_ = env.step(u)
+    assert passed >= 1
+    for bad in (0, 21, 2.5, True):
+        with pytest.raises(ValueError, match="nominal_test_steps"):
+            RobustKoopmanMPC(horizon=20, nominal_test_steps=bad)
+    with pytest.raises(ValueError, match="nominal_test_steps: only the calibrated tube"):
+        RobustKoopmanMPC(tube="lipschitz", nominal_test_steps=2)
+
+
 def runner_plan_rows(t, stats, task):
     from rkmpc_bench.runner import _plan_rows
     return _plan_rows(t, stats, task)

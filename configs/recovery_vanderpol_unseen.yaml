@@ -1,0 +1,18 @@
+# configs/recovery_vanderpol.yaml's candidates on data seeds 100..119 (unseen).
+#   rkmpc-bench run recovery_vanderpol_unseen -o results/recovery/vanderpol_unseen
+name: recovery_vanderpol_unseen
+env:
+  id: rkmpc_bench/VanDerPol-v0
+  kwargs: {dt: 0.05, substeps: 5}
+episode_steps: 80
+reach_tol: 0.05
+seeds: {range: [100, 120]}
+data: {trajectories: 10, steps: 20}
+controller_defaults: {d_x: 3, d_u: 3, horizon: 20, Q: [1.0, 1.0], R: 0.01}
+scenarios:
+  - {name: regulate, initial_state: [0.9, 0.0], target: [0.0, 0.0]}
+  - {name: setpoint, initial_state: [-0.5, 0.0], target: [0.5, 0.0]}
+controllers:
+  - {name: rkmpc}
+  - {name: rkmpc, label: rkmpc-test-3, params: {nominal_test_steps: 3}}
+  - {name: rkmpc, label: rkmpc-test-5, params: {nominal_test_steps: 5}}
