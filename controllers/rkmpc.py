@@ -132,7 +132,8 @@ What differs from RK-MPC as printed (``rkmpc-paper``), and why:
    is feasible), the standalone ``nominal`` layer plans along the limit
    itself, and every run violates (by the model's one-step error, up to
    0.018 m/s). Three options change that; none is the default, because each
-   costs something on Duffing where the default meets its goals:
+   costs something elsewhere (measured on the shipped and on unseen seeds,
+   ``configs/recovery*.yaml``):
 
    * ``nominal_test_steps = k``: the untightened plan passes only if its first
      ``k`` states keep the tube (:meth:`_tube_kept`);
@@ -142,6 +143,14 @@ What differs from RK-MPC as printed (``rkmpc-paper``), and why:
      the untightened constraints hard). Its violation is at most that of the
      untightened plan: both minimise over the same set, the elastic one
      ``J + rho v`` with ``J >= J_nominal`` (tested).
+
+   ``nominal_test_steps=5`` made the speed-limit flights safe (0/10 violating
+   runs, 91 % certified; 1/10 by 0.0008 m/s on unseen seeds) and left
+   Duffing's violating runs as they were, but cut the reach of paper case 2
+   from 100 % to 85 % (80 % unseen); ``3`` is in between. The longest prefix
+   always took ``weak_actuator`` from 4/20 to 14/20 violating runs. The
+   elastic layer alone, acting once the state was already at the limit,
+   crashed one quadrotor run; behind the longest prefix it acts rarely.
 
 8. **Calibrated tubes, the default.** ``tube="conformal"`` (default)
    replaces the Lipschitz tube by back-offs calibrated on held-out multi-step
