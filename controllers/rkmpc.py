@@ -232,7 +232,7 @@ from .conformal import (CALIBRATION_SEGMENTS, CONFORMAL_SHAPES, ONLINE_SCORES, C
                         prediction_skill, scaled_distance)
 from .tube import LIPSCHITZ, LipschitzTube, opposite_row_pairs
 
-__all__ = ["RobustKoopmanMPC", "FALLBACK_LAYERS", "FORMULATIONS", "TUBES", "LayerProblem"]
+__all__ = ["RobustKoopmanMPC", "FALLBACK_LAYERS", "FORMULATIONS", "TUBES", "LayerProblem", "response_delays"]
 
 #: The slack layers tried in order when the robust problem is infeasible.
 FALLBACK_LAYERS = ("", "tube-prefix", "soft-tube", "elastic-tube", "nominal", "shifted-tube", "soft")
@@ -264,6 +264,47 @@ SAFE_DEFAULTS = ("auto", "centre")
 
 #: Where the back-offs come from: the Lipschitz response tube (:mod:`.tube`) or calibrated residuals (:mod:`.conformal`).
 TUBES = ("lipschitz", "conformal")
+
+
+#: ``response_delays``: the share of its largest input response a row's response must reach.
+RESPONSE_FRACTION = 0.1
+
+
+def response_delays(A: np.ndarray, B: np.ndarray, rows: np.ndarray, T: int,
+                    fraction: float = RESPONSE_FRACTION) -> np.ndarray:
+    """Per constraint row, the first step ``k`` at which the inputs act on it: ``nominal_test_steps="auto"``.
+
+    With ``R_{i,k} = ||r_i' A^(k-1) B||`` (``r_i = p_i' C``: the row's
+    response at step ``k`` to a unit input at step 0), the delay of row ``i``
+    is the least ``k <= T`` with ``R_{i,k} >= fraction max_j R_{i,j}`` (1 for a
+    row the inputs do not reach). A row the inputs reach only after several
+    steps (the quadrotor's horizontal speed: motor commands act on the body
+    rates, the rates on the attitude, the attitude on the acceleration) must
+    keep its tube over that many steps for the untightened plan to pass: by
+    the step the test would fail, braking within the tube is already out of
+    reach. ``fraction`` (0.1) is a declared constant, not fitted.
+
+    Parameters
+    ----------
+    A, B : ndarray (N, N), (N, m)
+        The lifted model.
+    rows : ndarray (n_s, N)
+        The constraint rows in the lifted state, ``P C``.
+    T : int
+        The horizon.
+
+    Returns
+    -------
+    ndarray of int, shape (n_s,)
+    """
+    R = np.empty((T, rows.shape[0]))
+    M = B
+    for k in range(T):
+        R[k] = np.linalg.norm(rows @ M, axis=1)
+        M = A @ M
+    peak = R.max(axis=0)
+    reached = R >= fraction * peak[None, :]
+    return np.where(peak > 0, np.argmax(reached, axis=0) + 1, 1).astype(int)
 
 
 @dataclass
@@ -319,10 +360,11 @@ class RobustKoopmanMPC(KoopmanMPC):
         ``"nominal-first"`` (default) passes the untightened plan on when its
         next state keeps the one-step tube, else searches the longest
         feasible prefix; ``"longest"`` always searches it.
-    nominal_test_steps : int
+    nominal_test_steps : int or "auto"
         With ``"nominal-first"``: how many of the untightened plan's states
         must keep the tube for it to pass (default 1, the one-step test;
-        more needs the calibrated tube).
+        more needs the calibrated tube). ``"auto"``: per constraint row, its
+        response delay under the current model (:func:`response_delays`).
     online_ridge : {"adaptive", "fixed"}
         With ``online="refit"``: re-apply the ridge rule to every refit
         (``"adaptive"``, the ridge only grows) or keep the offline ridge.
@@ -443,14 +485,15 @@ class RobustKoopmanMPC(KoopmanMPC):
         if prefix_search not in PREFIX_SEARCHES:
             raise ValueError(f"prefix_search: expected one of {list(PREFIX_SEARCHES)}, got {prefix_search!r}")
         self.prefix_search = prefix_search
-        if not (isinstance(nominal_test_steps, (int, np.integer)) and not isinstance(nominal_test_steps, bool)
-                and 1 <= nominal_test_steps <= horizon):
-            raise ValueError(f"nominal_test_steps: expected an integer in [1, horizon = {horizon}], "
+        if not (nominal_test_steps == "auto" or (isinstance(nominal_test_steps, (int, np.integer))
+                                                 and not isinstance(nominal_test_steps, bool)
+                                                 and 1 <= nominal_test_steps <= horizon)):
+            raise ValueError(f"nominal_test_steps: expected 'auto' or an integer in [1, horizon = {horizon}], "
                              f"got {nominal_test_steps!r}")
-        if nominal_test_steps > 1 and tube != "conformal":
+        if nominal_test_steps != 1 and tube != "conformal":
             raise ValueError("nominal_test_steps: only the calibrated tube tests more than one step "
                              f"(tube: conformal), got tube {tube!r}")
-        self.nominal_test_steps = int(nominal_test_steps)
+        self.nominal_test_steps = nominal_test_steps if nominal_test_steps == "auto" else int(nominal_test_steps)
         if qp_solver is not None:
             qp_solver = self._checked_solver(qp_solver, "qp_solver", "DAQP")
             if qp_solver.name == "DAQP":
@@ -758,6 +801,8 @@ class RobustKoopmanMPC(KoopmanMPC):
             self._set_hessian(pred)
         task = self.task_
         rows = task.P @ self.model_.C_ if task.P.shape[0] else np.zeros((1, A.shape[0]))
+        if self.nominal_test_steps == "auto":
+            self.test_steps_ = response_delays(A, B, rows, self.horizon)
         if self.tube == "conformal":
             # the response and incremental shapes follow the refitted model; the empirical one is fixed at fit
             self.calibrated_tube_.refresh(A, self.model_.E_, rows)
@@ -1064,8 +1109,8 @@ class RobustKoopmanMPC(KoopmanMPC):
         if status_n is not None and self.solved(status_n):
             U = self._layer_solution(nominal)[0]
             S = self._surrogate_value(U, nominal)
-            if (self._one_step_safe(psi, U, S) if self.nominal_test_steps == 1
-                    else self._tube_kept(U, S, self.nominal_test_steps)):
+            k = self.test_steps_ if self.nominal_test_steps == "auto" else self.nominal_test_steps
+            if self._one_step_safe(psi, U, S) if isinstance(k, int) and k == 1 else self._tube_kept(U, S, k):
                 return status_n, t_n, 0, nominal, status_n
         n_s = max(self.task_.P.shape[0], 1)
         W = getattr(self, "_W_value", None)
@@ -1177,24 +1222,25 @@ class RobustKoopmanMPC(KoopmanMPC):
             g1 = np.linalg.norm(task.P @ self.model_.C_ @ self.model_.E_, axis=1) * self.L_ * np.linalg.norm(z0 - z0_tr)
         return bool(np.all(x1 + g1 <= task.q + 1e-9))
 
-    def _tube_kept(self, U, S, k: int) -> bool:
+    def _tube_kept(self, U, S, k) -> bool:
         """Whether plan ``(U, S)`` keeps its own calibrated tube at its first ``k`` steps (``k = 1``: :meth:`_one_step_safe`).
 
-        ``p_i' C S_j + Gamma_{i,j} <= q_i`` for ``j <= k`` with the plan's
-        back-offs as reported (``gamma + W s`` with the plan's own distances
-        under the incremental shape); the tube-prefix layer's test with
-        ``nominal_test_steps = k``.
+        ``p_i' C S_j + Gamma_{i,j} <= q_i`` for ``j <= k`` (``k`` an int, or
+        one per row: ``j <= k_i``) with the plan's back-offs as reported
+        (``gamma + W s`` with the plan's own distances under the incremental
+        shape); the tube-prefix layer's test with ``nominal_test_steps = k``.
         """
         task = self.task_
-        n_s = task.P.shape[0]
+        n_s, T = task.P.shape[0], self.horizon
         if not n_s:
             return True
-        gamma = self._gamma_value[:, :k]
+        gamma = self._gamma_value
         if self.z_prev_ is not None and self._incremental_now():
             s = scaled_distance(np.vstack([S[:, :-1], U]).T, self.z_prev_.value, self.calibrated_tube_.scale_)
-            gamma = gamma + (self._W_value @ s).reshape((n_s, self.horizon), order="F")[:, :k]
-        X = task.P @ self.model_.C_ @ S[:, 1:k + 1]
-        return bool(np.all(X + gamma <= task.q[:, None] + 1e-9))
+            gamma = gamma + (self._W_value @ s).reshape((n_s, T), order="F")
+        X = task.P @ self.model_.C_ @ S[:, 1:]
+        tested = np.arange(1, T + 1)[None, :] <= np.broadcast_to(np.asarray(k), (n_s,))[:, None]
+        return bool(np.all((X + gamma <= task.q[:, None] + 1e-9) | ~tested))
 
     def reset(self, obs, task) -> None:
         super().reset(obs, task)

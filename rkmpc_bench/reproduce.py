@@ -81,7 +81,11 @@ REFERENCE: tuple[Entry, ...] = (
                                _run("recovery_quadrotor_waypoint", "results/recovery/quadrotor_waypoint"),
                                _run("recovery_unseen", "results/recovery/duffing_unseen"),
                                _run("recovery_vanderpol_unseen", "results/recovery/vanderpol_unseen"),
-                               _run("recovery_quadrotor_unseen", "results/recovery/quadrotor_speed_limit_unseen"))),
+                               _run("recovery_quadrotor_unseen", "results/recovery/quadrotor_speed_limit_unseen"),
+                               *(_run(f"recovery_auto{c}", f"results/recovery/auto/{f}") for c, f in (
+                                   ("_quadrotor", "quadrotor_speed_limit"),
+                                   ("_quadrotor_unseen", "quadrotor_speed_limit_unseen"),
+                                   ("", "duffing"), ("_unseen", "duffing_unseen"), ("_vanderpol", "vanderpol"))))),
     Entry("results/quadrotor_model", (("python", "benchmarks/bench_quadrotor_model.py"),)),
     Entry("results/bench/vector_env.txt", (("python", "benchmarks/bench_vector_env.py"),)),
     Entry("results/bench/duffing_paper.csv",

@@ -409,6 +409,8 @@ def test_nominal_test_steps_passes_the_untightened_plan_only_when_its_first_stat
             U = st.planned_inputs.T
             S = c._last_S
             assert c._tube_kept(U, S, 1) == c._one_step_safe(c.psi0_.value, U, S)
+            n_s = c.task_.P.shape[0]
+            assert c._tube_kept(U, S, 4) == c._tube_kept(U, S, np.full(n_s, 4))   # per-row steps, all the same
             if st.fallback == "nominal" and st.extra["tube_steps"] == 0 and c._incremental_now():
                 if c._tube_kept(U, S, 4):
                     passed += 1
@@ -421,6 +423,36 @@ def test_nominal_test_steps_passes_the_untightened_plan_only_when_its_first_stat
             RobustKoopmanMPC(horizon=20, nominal_test_steps=bad)
     with pytest.raises(ValueError, match="nominal_test_steps: only the calibrated tube"):
         RobustKoopmanMPC(tube="lipschitz", nominal_test_steps=2)
+
+
+def test_response_delays_count_the_steps_the_inputs_need_to_reach_each_row():
+    from rkmpc_bench.controllers.rkmpc import response_delays
+
+    # a chain x1 <- x2 <- x3 <- u: the input reaches x3 at once, x2 one step later, x1 two; x4 never
+    A = np.zeros((4, 4))
+    A[0, 1] = A[1, 2] = 1.0
+    A[3, 3] = 0.9
+    B = np.array([[0.0], [0.0], [1.0], [0.0]])
+    np.testing.assert_array_equal(response_delays(A, B, np.eye(4), 6), [3, 2, 1, 1])
+    np.testing.assert_array_equal(response_delays(A, B, -np.eye(4)[:2], 6), [3, 2])   # sign-free
+    # a response that grows: reached at the first step above 10% of the horizon's largest
+    A2, B2 = np.array([[1.0, 0.1], [0.0, 1.0]]), np.array([[0.0], [0.1]])   # position <- velocity <- force
+    R = [np.linalg.matrix_power(A2, k)[0] @ B2 for k in range(10)]
+    want = 1 + next(k for k, r in enumerate(R) if abs(r[0]) >= 0.1 * max(abs(x[0]) for x in R))
+    assert response_delays(A2, B2, np.array([[1.0, 0.0], [0.0, 1.0]]), 10).tolist() == [want, 1]
+
+
+def test_auto_test_steps_on_van_der_pol_are_the_one_step_test():
+    """Van der Pol's bounds are on the state the input drives: every delay is 1, and "auto" plans as the default."""
+    env, auto, obs = _vdp_setpoint(nominal_test_steps="auto")
+    _, default, _ = _vdp_setpoint()
+    assert auto.test_steps_.tolist() == [1] * auto.task_.P.shape[0]
+    for t in range(15):
+        u, v = auto.act(obs), default.act(obs)
+        np.testing.assert_array_equal(u, v)
+        obs, *_ = env.step(u)
+        auto.observe(obs)
+        default.observe(obs)
 
 
 def runner_plan_rows(t, stats, task):
