@@ -151,6 +151,12 @@ What differs from RK-MPC as printed (``rkmpc-paper``), and why:
    always took ``weak_actuator`` from 4/20 to 14/20 violating runs. The
    elastic layer alone, acting once the state was already at the limit,
    crashed one quadrotor run; behind the longest prefix it acts rarely.
+   ``nominal_test_steps="auto"`` tests each row over its own response delay
+   (:func:`response_delays`: 1 where the input drives the constrained state,
+   5 on the quadrotor's horizontal speed): it flew the quadrotor as ``5``
+   did and planned Duffing and Van der Pol as the default did, step for step
+   on the shipped and unseen seeds (``configs/recovery_auto*.yaml``). It is
+   the candidate for the default, not yet regenerated across the suite.
 
 8. **Calibrated tubes, the default.** ``tube="conformal"`` (default)
    replaces the Lipschitz tube by back-offs calibrated on held-out multi-step

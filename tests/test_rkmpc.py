@@ -442,6 +442,30 @@ def test_response_delays_count_the_steps_the_inputs_need_to_reach_each_row():
     assert response_delays(A2, B2, np.array([[1.0, 0.0], [0.0, 1.0]]), 10).tolist() == [want, 1]
 
 
+def test_response_delays_of_the_shipped_models():
+    """The delays the README states (seed-0 data of the shipped configs): Duffing 2 on positions, 1 on velocities;
+    the quadrotor under its speed limit 8 / 3 on x, y / z, 5 on vx, vy, 1 on vz (both sides of each box)."""
+    from pathlib import Path
+    from rkmpc_bench import load_config
+    from rkmpc_bench.config import make_env
+    from rkmpc_bench.runner import make_controller_for
+
+    configs = Path(__file__).resolve().parents[1] / "configs"
+    for name, scenario, want in (("recovery_auto.yaml", "case2", [2, 1, 2, 1]),
+                                 ("recovery_auto_quadrotor.yaml", "waypoint", [8, 8, 3, 5, 5, 1] * 2)):
+        exp = load_config(configs / name)
+        sc = next(s for s in exp.scenarios if s.name == scenario)
+        env = make_env(exp, sc)
+        ds = collect(env, exp.data.trajectories, exp.data.steps, 0, reset_options=sc.reset_options(),
+                     policy=exp.data.make_policy(env), action_scale=exp.data.action_scale)
+        spec = next(c for c in exp.controllers if c.label == "rkmpc-test-auto")
+        c = make_controller_for(spec, env).fit(ds)
+        obs, _ = env.reset(seed=0, options=sc.reset_options())
+        c.reset(obs, env.unwrapped.task)
+        assert c.test_steps_.tolist() == want, (name, c.test_steps_)
+        env.close()
+
+
 def test_auto_test_steps_on_van_der_pol_are_the_one_step_test():
     """Van der Pol's bounds are on the state the input drives: every delay is 1, and "auto" plans as the default."""
     env, auto, obs = _vdp_setpoint(nominal_test_steps="auto")
