@@ -62,7 +62,7 @@ What differs from RK-MPC as printed (``rkmpc-paper``), and why:
                    penalty) afterwards; untightened constraints hard
    ``elastic-tube`` tube constraints soft (exact L1 penalty) at every step;
                    untightened constraints hard: feasible wherever
-                   ``nominal`` is, and its plan when the tube holds
+                   ``nominal`` is
    ``nominal``     untightened constraints alone, hard (no tube)
    ``shifted-tube`` the previous plan shifted by one step, if its next state
                    keeps the one-step tube (no solve;
@@ -450,7 +450,7 @@ class RobustKoopmanMPC(KoopmanMPC):
                  aci_gamma="auto", untrusted: str = "auto", conformal_shape: str = "incremental",
                  conformal_floor: float = 0.1, safe_default: str = "auto", aci_tracking: float = 0.1,
                  aci_narrowing: bool = False, conformal_calibration: str = "longest", online_scores: str = "pool",
-                 prefix_search: str = "nominal-first", nominal_test_steps: int = 1):
+                 prefix_search: str = "nominal-first", nominal_test_steps: int | str = 1):
         super().__init__(d_x=d_x, d_u=d_u, ridge=ridge, history=history, horizon=horizon, Q=Q, R=R,
                          solver=SolverSettings.parse(solver, "solver", "CLARABEL"),   # a mapping without name: ours
                          relative=relative, formulation=formulation)
@@ -998,11 +998,7 @@ class RobustKoopmanMPC(KoopmanMPC):
         if conformal:
             self._start_segment(psi)
             if n_s and layer in TUBE_LAYERS:
-                backoffs[1:] = self._gamma_value.T
-                if self.z_prev_ is not None:   # the plan's own incremental tube (W >= 0: the least s is the plan's)
-                    s_plan = scaled_distance(np.vstack([S[:, :-1], U]).T, self.z_prev_.value,
-                                             self.calibrated_tube_.scale_)
-                    backoffs[1:] += (self._W_value @ s_plan).reshape((n_s, self.horizon), order="F").T
+                backoffs[1:] = self._plan_gamma(U, S).T
         else:
             z0 = np.concatenate([psi, U[:, 0]])
             z0_tr = np.concatenate([self.psi_tr_.value[:, 0], self.u_tr_.value[:, 0]])
@@ -1240,13 +1236,22 @@ class RobustKoopmanMPC(KoopmanMPC):
         n_s, T = task.P.shape[0], self.horizon
         if not n_s:
             return True
-        gamma = self._gamma_value
-        if self.z_prev_ is not None and self._incremental_now():
-            s = scaled_distance(np.vstack([S[:, :-1], U]).T, self.z_prev_.value, self.calibrated_tube_.scale_)
-            gamma = gamma + (self._W_value @ s).reshape((n_s, T), order="F")
         X = task.P @ self.model_.C_ @ S[:, 1:]
         tested = np.arange(1, T + 1)[None, :] <= np.broadcast_to(np.asarray(k), (n_s,))[:, None]
-        return bool(np.all((X + gamma <= task.q[:, None] + 1e-9) | ~tested))
+        return bool(np.all((X + self._plan_gamma(U, S) <= task.q[:, None] + 1e-9) | ~tested))
+
+    def _plan_gamma(self, U, S) -> np.ndarray:
+        """The calibrated back-offs ``(n_s, T)`` of plan ``(U, S)``: ``gamma``, plus ``W s`` with the plan's own distances.
+
+        Under the incremental shape ``W >= 0``, so the least admissible ``s``,
+        the plan's own scaled distances to ``z_{t-1}``, gives the plan's tube
+        (``W`` is zero at a step without a previous point).
+        """
+        gamma = self._gamma_value
+        if self.z_prev_ is None:
+            return gamma
+        s = scaled_distance(np.vstack([S[:, :-1], U]).T, self.z_prev_.value, self.calibrated_tube_.scale_)
+        return gamma + (self._W_value @ s).reshape(gamma.shape, order="F")
 
     def reset(self, obs, task) -> None:
         super().reset(obs, task)
