@@ -315,12 +315,9 @@ def test_tube_prefix_layer_keeps_the_tube_for_the_largest_feasible_number_of_ste
 
 
 def _tube_violation(c, U, S) -> float:
-    """``sum_{i,k} max(0, p_i' C S_k + Gamma_{i,k} - q_i)`` with the plan's own incremental back-offs (rkmpc's report)."""
-    from rkmpc_bench.controllers.conformal import scaled_distance
-    task, T = c.task_, c.horizon
-    n_s = task.P.shape[0]
-    s = scaled_distance(np.vstack([S[:, :-1], U]).T, c.z_prev_.value, c.calibrated_tube_.scale_)
-    Gamma = c._gamma_value + (c._W_value @ s).reshape((n_s, T), order="F")
+    """``sum_{i,k} max(0, p_i' C S_k + Gamma_{i,k} - q_i)`` with the plan's own back-offs (rkmpc's report)."""
+    task = c.task_
+    Gamma = c._plan_gamma(U, S)
     X = task.P @ c.model_.C_ @ S[:, 1:]
     return float(np.sum(np.maximum(0.0, X + Gamma - task.q[:, None])))
 
