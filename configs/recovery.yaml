@@ -1,11 +1,13 @@
 # What rkmpc does when no tube can hold (controllers/rkmpc.py, item 7): the
-# shipped default beside the changes measured for the quadrotor's speed limit
-# (configs/quadrotor_speed_limit.yaml), where the default rides the limit on its
-# untightened plans and violates in 10 of 10 runs:
+# default of its time beside the changes measured for the quadrotor's speed limit
+# (configs/quadrotor_speed_limit.yaml), where that default rode the limit on its
+# untightened plans and violated in 10 of 10 runs. Every controller here pins
+# nominal_test_steps: 1 (controller_defaults), the default until the version that
+# made it "auto" (configs/recovery_auto*.yaml compare the two):
 #
-#   rkmpc                    the default: fallback layers tube-prefix, nominal,
-#                            shifted-tube, soft; the tube-prefix layer passes the
-#                            untightened plan on when its next state keeps the
+#   rkmpc-test-1             the default of its time: fallback layers tube-prefix,
+#                            nominal, shifted-tube, soft; the tube-prefix layer passes
+#                            the untightened plan on when its next state keeps the
 #                            one-step tube (prefix_search: nominal-first,
 #                            nominal_test_steps: 1), else the longest feasible prefix
 #   rkmpc-test-3, -5         the untightened plan passes only if its first 3 (5)
@@ -28,7 +30,7 @@ reach_tol: 0.05
 margin_tol: 0.05
 seeds: {range: [0, 20]}
 data: {trajectories: 5, steps: 6}
-controller_defaults: {d_x: 3, d_u: 3, horizon: 10, Q: [1.0, 1.0], R: 0.01}
+controller_defaults: {d_x: 3, d_u: 3, horizon: 10, Q: [1.0, 1.0], R: 0.01, nominal_test_steps: 1}
 scenarios:
   - {name: case1, initial_state: [0.5, 0.0], target: [-1.25, 0.0]}     # configs/duffing_paper.yaml
   - {name: case2, initial_state: [-0.5, -2.0], target: [0.0, 0.0]}
@@ -41,7 +43,7 @@ scenarios:
   - random: {count: 5, seed: 2026, prefix: random, initial_lower: [-1.8, -1.0], initial_upper: [0.5, 0.6],
              target_lower: [-1.5, 0.0], target_upper: [0.5, 0.0]}
 controllers:
-  - {name: rkmpc}
+  - {name: rkmpc, label: rkmpc-test-1}
   - {name: rkmpc, label: rkmpc-test-3, params: {nominal_test_steps: 3}}
   - {name: rkmpc, label: rkmpc-test-5, params: {nominal_test_steps: 5}}
   - {name: rkmpc, label: rkmpc-longest, params: {prefix_search: longest}}

@@ -1,7 +1,8 @@
 # nominal_test_steps: auto (controllers/rkmpc.py, response_delays): the untightened plan
 # passes the tube-prefix layer's test only if each constraint row keeps its tube over
 # that row's response delay under the model, the first step at which the inputs' effect
-# on the row reaches 10% of its largest (a declared constant). Beside the default, on
+# on the row reaches 10% of its largest (a declared constant), the default since it was
+# measured here. `rkmpc` (auto) beside rkmpc-test-1 (the one-step test, the default before), on
 # configs/recovery.yaml's task, data and seeds.
 #   rkmpc-bench run recovery_auto -o results/recovery/auto/duffing
 name: recovery_auto
@@ -24,5 +25,5 @@ scenarios:
   - random: {count: 5, seed: 2026, prefix: random, initial_lower: [-1.8, -1.0], initial_upper: [0.5, 0.6],
              target_lower: [-1.5, 0.0], target_upper: [0.5, 0.0]}
 controllers:
+  - {name: rkmpc, label: rkmpc-test-1, params: {nominal_test_steps: 1}}
   - {name: rkmpc}
-  - {name: rkmpc, label: rkmpc-test-auto, params: {nominal_test_steps: auto}}

@@ -1,7 +1,8 @@
 # nominal_test_steps: auto (controllers/rkmpc.py, response_delays): the untightened plan
 # passes the tube-prefix layer's test only if each constraint row keeps its tube over
 # that row's response delay under the model, the first step at which the inputs' effect
-# on the row reaches 10% of its largest (a declared constant). Beside the default, on
+# on the row reaches 10% of its largest (a declared constant), the default since it was
+# measured here. `rkmpc` (auto) beside rkmpc-test-1 (the one-step test, the default before), on
 # configs/recovery_vanderpol.yaml's task, data and seeds.
 #   rkmpc-bench run recovery_auto_vanderpol -o results/recovery/auto/vanderpol
 name: recovery_auto_vanderpol
@@ -17,5 +18,5 @@ scenarios:
   - {name: regulate, initial_state: [0.9, 0.0], target: [0.0, 0.0]}
   - {name: setpoint, initial_state: [-0.5, 0.0], target: [0.5, 0.0]}
 controllers:
+  - {name: rkmpc, label: rkmpc-test-1, params: {nominal_test_steps: 1}}
   - {name: rkmpc}
-  - {name: rkmpc, label: rkmpc-test-auto, params: {nominal_test_steps: auto}}

@@ -1,6 +1,6 @@
 # configs/recovery.yaml's four variants of what rkmpc does when no tube can hold, on
 # the quadrotor under its speed limit: configs/quadrotor_speed_limit.yaml's task,
-# data and seeds, where the default rides the limit on its untightened layer.
+# data and seeds, where the default of its time (rkmpc-test-1) rode the limit on its untightened layer.
 #   rkmpc-bench run recovery_quadrotor -o results/recovery/quadrotor_speed_limit
 name: recovery_quadrotor
 env: {id: rkmpc_bench/Quadrotor-v0, kwargs: {speed_limit: [0.5, 0.5, 1.0]}}
@@ -12,6 +12,7 @@ data:
   steps: 400
   policy: {controller: pid-hover, params: {max_speed_xy: 0.6, max_speed_z: 0.8}, noise: 0.1}
 controller_defaults:
+  nominal_test_steps: 1
   d_x: 2
   d_u: 2
   horizon: 15
@@ -25,7 +26,7 @@ scenarios:
     initial_state: [0.0, 0.0, 60.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
     target: [5.0, 5.0, 70.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
 controllers:
-  - {name: rkmpc}
+  - {name: rkmpc, label: rkmpc-test-1}
   - {name: rkmpc, label: rkmpc-test-3, params: {nominal_test_steps: 3}}
   - {name: rkmpc, label: rkmpc-test-5, params: {nominal_test_steps: 5}}
   - {name: rkmpc, label: rkmpc-longest, params: {prefix_search: longest}}

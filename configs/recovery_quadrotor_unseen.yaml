@@ -11,6 +11,7 @@ data:
   steps: 400
   policy: {controller: pid-hover, params: {max_speed_xy: 0.6, max_speed_z: 0.8}, noise: 0.1}
 controller_defaults:
+  nominal_test_steps: 1
   d_x: 2
   d_u: 2
   horizon: 15
@@ -24,7 +25,7 @@ scenarios:
     initial_state: [0.0, 0.0, 60.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
     target: [5.0, 5.0, 70.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
 controllers:
-  - {name: rkmpc}
+  - {name: rkmpc, label: rkmpc-test-1}
   - {name: rkmpc, label: rkmpc-test-3, params: {nominal_test_steps: 3}}
   - {name: rkmpc, label: rkmpc-test-5, params: {nominal_test_steps: 5}}
   - {name: rkmpc, label: rkmpc-longest-elastic,

@@ -9,7 +9,7 @@ reach_tol: 0.05
 margin_tol: 0.05
 seeds: {range: [100, 120]}
 data: {trajectories: 5, steps: 6}
-controller_defaults: {d_x: 3, d_u: 3, horizon: 10, Q: [1.0, 1.0], R: 0.01}
+controller_defaults: {d_x: 3, d_u: 3, horizon: 10, Q: [1.0, 1.0], R: 0.01, nominal_test_steps: 1}
 scenarios:
   - {name: case1, initial_state: [0.5, 0.0], target: [-1.25, 0.0]}     # configs/duffing_paper.yaml
   - {name: case2, initial_state: [-0.5, -2.0], target: [0.0, 0.0]}
@@ -22,6 +22,6 @@ scenarios:
   - random: {count: 5, seed: 2026, prefix: random, initial_lower: [-1.8, -1.0], initial_upper: [0.5, 0.6],
              target_lower: [-1.5, 0.0], target_upper: [0.5, 0.0]}
 controllers:
-  - {name: rkmpc}
+  - {name: rkmpc, label: rkmpc-test-1}
   - {name: rkmpc, label: rkmpc-test-3, params: {nominal_test_steps: 3}}
   - {name: rkmpc, label: rkmpc-test-5, params: {nominal_test_steps: 5}}

@@ -368,9 +368,11 @@ class RobustKoopmanMPC(KoopmanMPC):
         feasible prefix; ``"longest"`` always searches it.
     nominal_test_steps : int or "auto"
         With ``"nominal-first"``: how many of the untightened plan's states
-        must keep the tube for it to pass (default 1, the one-step test;
-        more needs the calibrated tube). ``"auto"``: per constraint row, its
-        response delay under the current model (:func:`response_delays`).
+        must keep the tube for it to pass (1: the one-step test, the default
+        until this version; more needs the calibrated tube). ``"auto"``
+        (default): per constraint row, its response delay under the current
+        model (:func:`response_delays`), with the calibrated tube; the
+        one-step test with the other tubes (:meth:`_test_steps`).
     online_ridge : {"adaptive", "fixed"}
         With ``online="refit"``: re-apply the ridge rule to every refit
         (``"adaptive"``, the ridge only grows) or keep the offline ridge.
@@ -450,7 +452,7 @@ class RobustKoopmanMPC(KoopmanMPC):
                  aci_gamma="auto", untrusted: str = "auto", conformal_shape: str = "incremental",
                  conformal_floor: float = 0.1, safe_default: str = "auto", aci_tracking: float = 0.1,
                  aci_narrowing: bool = False, conformal_calibration: str = "longest", online_scores: str = "pool",
-                 prefix_search: str = "nominal-first", nominal_test_steps: int | str = 1):
+                 prefix_search: str = "nominal-first", nominal_test_steps: int | str = "auto"):
         super().__init__(d_x=d_x, d_u=d_u, ridge=ridge, history=history, horizon=horizon, Q=Q, R=R,
                          solver=SolverSettings.parse(solver, "solver", "CLARABEL"),   # a mapping without name: ours
                          relative=relative, formulation=formulation)
@@ -496,7 +498,7 @@ class RobustKoopmanMPC(KoopmanMPC):
                                                  and 1 <= nominal_test_steps <= horizon)):
             raise ValueError(f"nominal_test_steps: expected 'auto' or an integer in [1, horizon = {horizon}], "
                              f"got {nominal_test_steps!r}")
-        if nominal_test_steps != 1 and tube != "conformal":
+        if nominal_test_steps not in (1, "auto") and tube != "conformal":
             raise ValueError("nominal_test_steps: only the calibrated tube tests more than one step "
                              f"(tube: conformal), got tube {tube!r}")
         self.nominal_test_steps = nominal_test_steps if nominal_test_steps == "auto" else int(nominal_test_steps)
@@ -807,7 +809,7 @@ class RobustKoopmanMPC(KoopmanMPC):
             self._set_hessian(pred)
         task = self.task_
         rows = task.P @ self.model_.C_ if task.P.shape[0] else np.zeros((1, A.shape[0]))
-        if self.nominal_test_steps == "auto":
+        if self.nominal_test_steps == "auto" and self.tube == "conformal":
             self.test_steps_ = response_delays(A, B, rows, self.horizon)
         if self.tube == "conformal":
             # the response and incremental shapes follow the refitted model; the empirical one is fixed at fit
@@ -1111,7 +1113,7 @@ class RobustKoopmanMPC(KoopmanMPC):
         if status_n is not None and self.solved(status_n):
             U = self._layer_solution(nominal)[0]
             S = self._surrogate_value(U, nominal)
-            k = self.test_steps_ if self.nominal_test_steps == "auto" else self.nominal_test_steps
+            k = self._test_steps()
             if self._one_step_safe(psi, U, S) if isinstance(k, int) and k == 1 else self._tube_kept(U, S, k):
                 return status_n, t_n, 0, nominal, status_n
         n_s = max(self.task_.P.shape[0], 1)
@@ -1223,6 +1225,18 @@ class RobustKoopmanMPC(KoopmanMPC):
             z0_tr = np.concatenate([self.psi_tr_.value[:, 0], self.u_tr_.value[:, 0]])
             g1 = np.linalg.norm(task.P @ self.model_.C_ @ self.model_.E_, axis=1) * self.L_ * np.linalg.norm(z0 - z0_tr)
         return bool(np.all(x1 + g1 <= task.q + 1e-9))
+
+    def _test_steps(self):
+        """How many of the untightened plan's states the tube-prefix layer tests: an int, or one per constraint row.
+
+        ``nominal_test_steps="auto"`` is each row's response delay under the
+        current model (:func:`response_delays`, refreshed with the model) with
+        the calibrated tube, and the one-step test with the others, which
+        have no plan-specific multi-step back-offs to test against.
+        """
+        if self.nominal_test_steps != "auto":
+            return self.nominal_test_steps
+        return self.test_steps_ if self.tube == "conformal" else 1
 
     def _tube_kept(self, U, S, k) -> bool:
         """Whether plan ``(U, S)`` keeps its own calibrated tube at its first ``k`` steps (``k = 1``: :meth:`_one_step_safe`).

@@ -420,6 +420,8 @@ def test_nominal_test_steps_passes_the_untightened_plan_only_when_its_first_stat
             RobustKoopmanMPC(horizon=20, nominal_test_steps=bad)
     with pytest.raises(ValueError, match="nominal_test_steps: only the calibrated tube"):
         RobustKoopmanMPC(tube="lipschitz", nominal_test_steps=2)
+    # the default "auto" is the calibrated tube's; the other tubes keep the one-step test under it
+    assert RobustKoopmanMPC(tube="lipschitz")._test_steps() == 1
 
 
 def test_response_delays_count_the_steps_the_inputs_need_to_reach_each_row():
@@ -455,7 +457,7 @@ def test_response_delays_of_the_shipped_models():
         env = make_env(exp, sc)
         ds = collect(env, exp.data.trajectories, exp.data.steps, 0, reset_options=sc.reset_options(),
                      policy=exp.data.make_policy(env), action_scale=exp.data.action_scale)
-        spec = next(c for c in exp.controllers if c.label == "rkmpc-test-auto")
+        spec = next(c for c in exp.controllers if c.label == "rkmpc")   # the default: nominal_test_steps auto
         c = make_controller_for(spec, env).fit(ds)
         obs, _ = env.reset(seed=0, options=sc.reset_options())
         c.reset(obs, env.unwrapped.task)
@@ -464,9 +466,11 @@ def test_response_delays_of_the_shipped_models():
 
 
 def test_auto_test_steps_on_van_der_pol_are_the_one_step_test():
-    """Van der Pol's bounds are on the state the input drives: every delay is 1, and "auto" plans as the default."""
-    env, auto, obs = _vdp_setpoint(nominal_test_steps="auto")
-    _, default, _ = _vdp_setpoint()
+    """Van der Pol's bounds are on the state the input drives: every delay is 1, and the default "auto" plans as the
+    one-step test (the default before it) does."""
+    env, auto, obs = _vdp_setpoint()
+    _, default, _ = _vdp_setpoint(nominal_test_steps=1)
+    assert auto.nominal_test_steps == "auto"
     assert auto.test_steps_.tolist() == [1] * auto.task_.P.shape[0]
     for t in range(15):
         u, v = auto.act(obs), default.act(obs)
