@@ -122,18 +122,20 @@ What differs from RK-MPC as printed (``rkmpc-paper``), and why:
    makes the plan stay near the data, i.e. not brake, exactly when braking is
    what keeps the state safe (README, results). It stays available.
 
-   **When the one-step test is too short** (``results/recovery``, README).
-   The one-step test of ``tube-prefix`` is myopic on a system whose inputs
-   need several steps to act on a constraint row: the quadrotor's horizontal
-   speed (motor commands -> body rates -> attitude -> acceleration). Under
-   its speed limit (``configs/quadrotor_speed_limit.yaml``) the untightened
-   plan passes the test while it accelerates towards the limit; when the test
-   fails, braking within the tube is no longer possible (no prefix ``K >= 1``
-   is feasible), the standalone ``nominal`` layer plans along the limit
-   itself, and every run violates (by the model's one-step error, up to
-   0.018 m/s). Three options change that; none is the default, because each
-   costs something elsewhere (measured on the shipped and on unseen seeds,
-   ``configs/recovery*.yaml``):
+   **Each row tested over its response delay, the default**
+   (``results/recovery``, README). A one-step test of ``tube-prefix`` (the
+   default until this version, ``nominal_test_steps=1``) is myopic on a
+   system whose inputs need several steps to act on a constraint row: the
+   quadrotor's horizontal speed (motor commands -> body rates -> attitude ->
+   acceleration). Under its speed limit
+   (``configs/quadrotor_speed_limit.yaml``) the untightened plan passed that
+   test while it accelerated towards the limit; when the test failed, braking
+   within the tube was no longer possible (no prefix ``K >= 1`` feasible),
+   the standalone ``nominal`` layer planned along the limit itself, and every
+   run violated (by the model's one-step error, up to 0.018 m/s). Three
+   options were measured against that (shipped and unseen seeds,
+   ``configs/recovery*.yaml``, which pin the one-step test for the
+   comparison):
 
    * ``nominal_test_steps = k``: the untightened plan passes only if its first
      ``k`` states keep the tube (:meth:`_tube_kept`);
@@ -151,12 +153,19 @@ What differs from RK-MPC as printed (``rkmpc-paper``), and why:
    always took ``weak_actuator`` from 4/20 to 14/20 violating runs. The
    elastic layer alone, acting once the state was already at the limit,
    crashed one quadrotor run; behind the longest prefix it acts rarely.
-   ``nominal_test_steps="auto"`` tests each row over its own response delay
-   (:func:`response_delays`: 1 where the input drives the constrained state,
-   5 on the quadrotor's horizontal speed): it flew the quadrotor as ``5``
-   did and planned Duffing and Van der Pol as the default did, step for step
-   on the shipped and unseen seeds (``configs/recovery_auto*.yaml``). It is
-   the candidate for the default, not yet regenerated across the suite.
+   ``nominal_test_steps="auto"`` (default) tests each row over its own
+   response delay (:func:`response_delays`: 1 where the input drives the
+   constrained state, 5 on the quadrotor's horizontal speed; refreshed with
+   every refit): it flew the quadrotor as ``5`` did and planned Duffing and
+   Van der Pol as the one-step test did, step for step on the shipped and
+   unseen seeds (``configs/recovery_auto*.yaml``), and every Duffing and Van
+   der Pol folder of the suite was checked unchanged by it (README). Since
+   every delay is at least 1, a plan it passes keeps at least the tube's
+   first step on every row: it only withholds untightened plans that the
+   one-step test would have let act (up to rounding: the two sum the same
+   back-off in a different order). Its premise is that the model's input
+   response says when the input reaches a row; where the model is wrong
+   about that, the delay is too (it is not calibrated on data).
 
 8. **Calibrated tubes, the default.** ``tube="conformal"`` (default)
    replaces the Lipschitz tube by back-offs calibrated on held-out multi-step

@@ -11,9 +11,13 @@ its folder as a whole (``--overwrite``; the sweeps recompute every job,
 ``--force``, rather than reuse shards an earlier version of the code left), so
 ``git diff results/`` then shows what changed; timing columns always differ.
 
-Two entries are scripts, not CLI commands: the quadrotor model check
-(``benchmarks/bench_quadrotor_model.py``) and the vector-env speed
-benchmark; the CLI start-up figures (``results/bench/cli_startup.txt``)
+Three entries are scripts, not CLI commands: the quadrotor model check
+(``benchmarks/bench_quadrotor_model.py``), the vector-env speed
+benchmark, and the check that the default ``nominal_test_steps: auto``
+left the Duffing and Van der Pol folders as committed
+(``benchmarks/check_unchanged.py``, the last command of ``results/recovery``;
+it compares with the committed folders, so it runs after any of them is
+regenerated); the CLI start-up figures (``results/bench/cli_startup.txt``)
 come from an external timing tool and are not regenerated here, and
 the folders of ``results/bench/`` with a ``run.sh`` (``side_by_side/``,
 ``prepared_daqp/``) compare two checkouts of the code (one before a change,
@@ -83,7 +87,8 @@ REFERENCE: tuple[Entry, ...] = (
         ("recovery_auto_quadrotor", "auto/quadrotor_speed_limit"),
         ("recovery_auto_quadrotor_unseen", "auto/quadrotor_speed_limit_unseen"),
         ("recovery_auto", "auto/duffing"), ("recovery_auto_unseen", "auto/duffing_unseen"),
-        ("recovery_auto_vanderpol", "auto/vanderpol")))),
+        ("recovery_auto_vanderpol", "auto/vanderpol"))) + (
+        ("python", "benchmarks/check_unchanged.py", "-o", "results/recovery/auto/unchanged.txt"),)),
     Entry("results/quadrotor_model", (("python", "benchmarks/bench_quadrotor_model.py"),)),
     Entry("results/bench/vector_env.txt", (("python", "benchmarks/bench_vector_env.py"),)),
     Entry("results/bench/duffing_paper.csv",
