@@ -82,8 +82,10 @@ What differs from RK-MPC as printed (``rkmpc-paper``), and why:
    The default order is ``tube-prefix, nominal, shifted-tube, soft`` with
    the calibrated tube and ``nominal, soft`` with the Lipschitz tube. ``tube-prefix`` keeps
    the calibrated tube where the whole horizon cannot have it: an untightened
-   plan whose next state keeps the one-step tube acts as before (it is the
-   ``nominal`` layer's answer); one that would put the next state at risk is
+   plan that keeps the tube over each row's response delay acts as before (it
+   is the ``nominal`` layer's answer; the one-step test when this layer was
+   measured below, and since then wherever every delay is 1, as on Van der
+   Pol: see the end of this item); one that would put its states at risk is
    replaced by the plan that keeps the tube for as many steps ahead as the
    model allows, and re-planning does the rest (neither step is
    ``certified``). Measured against ``nominal, soft`` on seeds 0-19 of the
@@ -372,8 +374,8 @@ class RobustKoopmanMPC(KoopmanMPC):
         shifted-tube, soft`` with the calibrated tube, ``nominal, soft`` with the Lipschitz tube.
     prefix_search : {"nominal-first", "longest"}
         How the ``tube-prefix`` layer starts (:meth:`_solve_prefix`):
-        ``"nominal-first"`` (default) passes the untightened plan on when its
-        next state keeps the one-step tube, else searches the longest
+        ``"nominal-first"`` (default) passes the untightened plan on when it
+        passes the test of ``nominal_test_steps``, else searches the longest
         feasible prefix; ``"longest"`` always searches it.
     nominal_test_steps : int or "auto"
         With ``"nominal-first"``: how many of the untightened plan's states
@@ -1071,12 +1073,14 @@ class RobustKoopmanMPC(KoopmanMPC):
         return self.lipschitz_tube_.L_ if self.lipschitz_tube_ is not None else self.L_offline_
 
     def _solve_prefix(self, lp: "LayerProblem", psi) -> tuple[str, float, int, "LayerProblem", str]:
-        """The ``tube-prefix`` layer: the untightened plan if it keeps the one-step tube, else the longest tube prefix.
+        """The ``tube-prefix`` layer: the untightened plan if it keeps the tube where tested, else the longest tube prefix.
 
         First the ``nominal`` problem (untightened constraints, no tube) is
-        solved; if its plan's next state lies inside the one-step tube
-        (:meth:`_one_step_safe`: the calibrated statement about the next state
-        holds for it), that plan answers, as the ``nominal`` layer. Otherwise
+        solved; if its plan keeps its tube over the tested steps
+        (:meth:`_test_steps`: each row's response delay by default,
+        :meth:`_tube_kept`; with one step, :meth:`_one_step_safe`: the
+        calibrated statement about the next state holds for it), that plan
+        answers, as the ``nominal`` layer. Otherwise
         the answer is the plan that keeps the tube for the largest ``K < T``
         steps: the robust problem with the back-offs of steps
         ``k > K`` set to zero (the untightened constraint (6e) there):

@@ -424,6 +424,36 @@ def test_nominal_test_steps_passes_the_untightened_plan_only_when_its_first_stat
     assert RobustKoopmanMPC(tube="lipschitz")._test_steps() == 1
 
 
+def test_default_test_passes_only_plans_the_one_step_test_passes():
+    """The default ``nominal_test_steps="auto"`` tests each row over its response delay (Duffing: 2 on the positions),
+    so every untightened plan it lets act keeps the one-step tube too; the ones it withholds are answered by a prefix
+    or, where none is feasible, by the standalone nominal layer."""
+    env = gym.make("rkmpc_bench/Duffing-v0", max_force=2.0)          # weak_actuator (configs/duffing_stress.yaml)
+    opts = {"initial_state": [-0.5, -2.0], "target": [0.0, 0.0]}
+    c = RobustKoopmanMPC(d_x=3, d_u=3, horizon=10, Q=[1.0, 1.0], R=0.01).fit(
+        collect(env, 5, 6, 0, reset_options=opts))
+    obs, _ = env.reset(seed=0, options=opts)
+    c.reset(obs, env.unwrapped.task)
+    assert c.nominal_test_steps == "auto" and c.test_steps_.max() > 1, c.test_steps_
+    passed = 0
+    for t in range(60):
+        u = c.act(obs)
+        st = c.last_stats
+        if st.planned_inputs is not None and c._last_S is not None:   # any plan: the delays' test implies the one step's
+            U, S = st.planned_inputs.T, c._last_S
+            assert not c._tube_kept(U, S, c.test_steps_) or c._tube_kept(U, S, 1)
+        if (st.fallback == "nominal" and st.extra.get("tube_steps") == 0 and c._incremental_now()
+                and c._last_S is not None):
+            if c._tube_kept(U, S, c.test_steps_):
+                assert c._one_step_safe(c.psi0_.value, U, S)
+                passed += 1
+            else:            # the standalone nominal layer: no prefix of the tube was feasible
+                assert not _prefix_feasible(c, 1)
+        obs, *_ = env.step(u)
+    assert passed >= 1
+    env.close()
+
+
 def test_response_delays_count_the_steps_the_inputs_need_to_reach_each_row():
     from rkmpc_bench.controllers.rkmpc import response_delays
 
