@@ -71,7 +71,7 @@ def differing_columns(committed: pd.DataFrame, rerun: pd.DataFrame) -> list[str]
     cols = [c for c in rerun.columns if c in committed.columns and c not in NOT_COMPARED
             and not any(t in c for t in TIMING)]
     keys = ["scenario", "seed", "controller"]
-    m = committed[cols].merge(rerun[cols], on=keys, how="outer", suffixes=("_a", "_b"), indicator=True)
+    m = committed[cols].copy().merge(rerun[cols].copy(), on=keys, how="outer", suffixes=("_a", "_b"), indicator=True)
     out = [] if (m["_merge"] == "both").all() else [f"rows {m['_merge'].value_counts().to_dict()}"]
     for c in cols:
         if c in keys:
