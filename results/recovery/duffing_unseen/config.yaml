@@ -108,7 +108,7 @@ scenarios:
   env_kwargs: {}
 controllers:
 - name: rkmpc
-  label: rkmpc
+  label: rkmpc-test-1
   params: {}
   defaults:
     d_x: 3
@@ -118,6 +118,7 @@ controllers:
     - 1.0
     - 1.0
     R: 0.01
+    nominal_test_steps: 1
 - name: rkmpc
   label: rkmpc-test-3
   params:
@@ -130,6 +131,7 @@ controllers:
     - 1.0
     - 1.0
     R: 0.01
+    nominal_test_steps: 1
 - name: rkmpc
   label: rkmpc-test-5
   params:
@@ -142,6 +144,7 @@ controllers:
     - 1.0
     - 1.0
     R: 0.01
+    nominal_test_steps: 1
 data:
   trajectories: 5
   steps: 6

@@ -37,9 +37,10 @@ scenarios:
   env_kwargs: {}
 controllers:
 - name: rkmpc
-  label: rkmpc
+  label: rkmpc-test-1
   params: {}
   defaults:
+    nominal_test_steps: 1
     d_x: 2
     d_u: 2
     horizon: 15
@@ -71,6 +72,7 @@ controllers:
   params:
     nominal_test_steps: 3
   defaults:
+    nominal_test_steps: 1
     d_x: 2
     d_u: 2
     horizon: 15
@@ -102,6 +104,7 @@ controllers:
   params:
     nominal_test_steps: 5
   defaults:
+    nominal_test_steps: 1
     d_x: 2
     d_u: 2
     horizon: 15
@@ -133,6 +136,7 @@ controllers:
   params:
     prefix_search: longest
   defaults:
+    nominal_test_steps: 1
     d_x: 2
     d_u: 2
     horizon: 15
@@ -168,6 +172,7 @@ controllers:
     - shifted-tube
     - soft
   defaults:
+    nominal_test_steps: 1
     d_x: 2
     d_u: 2
     horizon: 15
@@ -204,6 +209,7 @@ controllers:
     - shifted-tube
     - soft
   defaults:
+    nominal_test_steps: 1
     d_x: 2
     d_u: 2
     horizon: 15

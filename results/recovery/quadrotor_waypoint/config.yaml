@@ -33,9 +33,10 @@ scenarios:
   env_kwargs: {}
 controllers:
 - name: rkmpc
-  label: rkmpc
+  label: rkmpc-test-1
   params: {}
   defaults:
+    nominal_test_steps: 1
     d_x: 2
     d_u: 2
     horizon: 15
@@ -67,6 +68,7 @@ controllers:
   params:
     nominal_test_steps: 3
   defaults:
+    nominal_test_steps: 1
     d_x: 2
     d_u: 2
     horizon: 15
@@ -98,6 +100,7 @@ controllers:
   params:
     nominal_test_steps: 5
   defaults:
+    nominal_test_steps: 1
     d_x: 2
     d_u: 2
     horizon: 15
@@ -129,6 +132,7 @@ controllers:
   params:
     prefix_search: longest
   defaults:
+    nominal_test_steps: 1
     d_x: 2
     d_u: 2
     horizon: 15
@@ -164,6 +168,7 @@ controllers:
     - shifted-tube
     - soft
   defaults:
+    nominal_test_steps: 1
     d_x: 2
     d_u: 2
     horizon: 15
@@ -200,6 +205,7 @@ controllers:
     - shifted-tube
     - soft
   defaults:
+    nominal_test_steps: 1
     d_x: 2
     d_u: 2
     horizon: 15

@@ -23,7 +23,7 @@ scenarios:
   env_kwargs: {}
 controllers:
 - name: rkmpc
-  label: rkmpc
+  label: rkmpc-test-1
   params: {}
   defaults:
     d_x: 3
@@ -33,6 +33,7 @@ controllers:
     - 1.0
     - 1.0
     R: 0.01
+    nominal_test_steps: 1
 - name: rkmpc
   label: rkmpc-test-3
   params:
@@ -45,6 +46,7 @@ controllers:
     - 1.0
     - 1.0
     R: 0.01
+    nominal_test_steps: 1
 - name: rkmpc
   label: rkmpc-test-5
   params:
@@ -57,6 +59,7 @@ controllers:
     - 1.0
     - 1.0
     R: 0.01
+    nominal_test_steps: 1
 data:
   trajectories: 10
   steps: 20

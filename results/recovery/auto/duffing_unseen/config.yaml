@@ -108,8 +108,9 @@ scenarios:
   env_kwargs: {}
 controllers:
 - name: rkmpc
-  label: rkmpc
-  params: {}
+  label: rkmpc-test-1
+  params:
+    nominal_test_steps: 1
   defaults:
     d_x: 3
     d_u: 3
@@ -119,9 +120,8 @@ controllers:
     - 1.0
     R: 0.01
 - name: rkmpc
-  label: rkmpc-test-auto
-  params:
-    nominal_test_steps: auto
+  label: rkmpc
+  params: {}
   defaults:
     d_x: 3
     d_u: 3

@@ -37,8 +37,9 @@ scenarios:
   env_kwargs: {}
 controllers:
 - name: rkmpc
-  label: rkmpc
-  params: {}
+  label: rkmpc-test-1
+  params:
+    nominal_test_steps: 1
   defaults:
     d_x: 2
     d_u: 2
@@ -67,9 +68,8 @@ controllers:
       options:
         max_iter: 50
 - name: rkmpc
-  label: rkmpc-test-auto
-  params:
-    nominal_test_steps: auto
+  label: rkmpc
+  params: {}
   defaults:
     d_x: 2
     d_u: 2
