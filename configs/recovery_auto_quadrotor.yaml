@@ -4,6 +4,8 @@
 # on the row reaches 10% of its largest (a declared constant), the default since it was
 # measured here. `rkmpc` (auto) beside rkmpc-test-1 (the one-step test, the default before), on
 # configs/recovery_quadrotor.yaml's task, data and seeds.
+# rkmpc-auto-elastic: the default test with the elastic-tube layer in place of nominal
+# (measured after the default changed; a candidate, not the default).
 #   rkmpc-bench run recovery_auto_quadrotor -o results/recovery/auto/quadrotor_speed_limit
 name: recovery_auto_quadrotor
 env: {id: rkmpc_bench/Quadrotor-v0, kwargs: {speed_limit: [0.5, 0.5, 1.0]}}
@@ -30,3 +32,4 @@ scenarios:
 controllers:
   - {name: rkmpc, label: rkmpc-test-1, params: {nominal_test_steps: 1}}
   - {name: rkmpc}
+  - {name: rkmpc, label: rkmpc-auto-elastic, params: {fallback_layers: [tube-prefix, elastic-tube, shifted-tube, soft]}}

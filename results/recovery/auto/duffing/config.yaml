@@ -130,6 +130,22 @@ controllers:
     - 1.0
     - 1.0
     R: 0.01
+- name: rkmpc
+  label: rkmpc-auto-elastic
+  params:
+    fallback_layers:
+    - tube-prefix
+    - elastic-tube
+    - shifted-tube
+    - soft
+  defaults:
+    d_x: 3
+    d_u: 3
+    horizon: 10
+    Q:
+    - 1.0
+    - 1.0
+    R: 0.01
 data:
   trajectories: 5
   steps: 6
@@ -175,5 +191,5 @@ description: ''
 run:
   kind: run
   partial: false
-  episodes: 480
-  episodes_planned: 480
+  episodes: 720
+  episodes_planned: 720

@@ -97,6 +97,41 @@ controllers:
       name: CLARABEL
       options:
         max_iter: 50
+- name: rkmpc
+  label: rkmpc-auto-elastic
+  params:
+    fallback_layers:
+    - tube-prefix
+    - elastic-tube
+    - shifted-tube
+    - soft
+  defaults:
+    d_x: 2
+    d_u: 2
+    horizon: 15
+    Q:
+    - 1.0
+    - 1.0
+    - 1.0
+    - 10.0
+    - 10.0
+    - 10.0
+    - 1.0
+    - 1.0
+    - 1.0
+    - 0.1
+    - 0.1
+    - 0.1
+    R: 0.1
+    relative:
+    - x
+    - y
+    - z
+    ridge: auto
+    solver:
+      name: CLARABEL
+      options:
+        max_iter: 50
 data:
   trajectories: 1
   steps: 400
@@ -147,5 +182,5 @@ description: ''
 run:
   kind: run
   partial: false
-  episodes: 20
-  episodes_planned: 20
+  episodes: 30
+  episodes_planned: 30

@@ -45,6 +45,22 @@ controllers:
     - 1.0
     - 1.0
     R: 0.01
+- name: rkmpc
+  label: rkmpc-auto-elastic
+  params:
+    fallback_layers:
+    - tube-prefix
+    - elastic-tube
+    - shifted-tube
+    - soft
+  defaults:
+    d_x: 3
+    d_u: 3
+    horizon: 20
+    Q:
+    - 1.0
+    - 1.0
+    R: 0.01
 data:
   trajectories: 10
   steps: 20
@@ -90,5 +106,5 @@ description: ''
 run:
   kind: run
   partial: false
-  episodes: 80
-  episodes_planned: 80
+  episodes: 120
+  episodes_planned: 120
