@@ -20,7 +20,7 @@ it compares with the committed folders, so it runs after any of them is
 regenerated); the CLI start-up figures (``results/bench/cli_startup.txt``)
 come from an external timing tool and are not regenerated here, and
 the folders of ``results/bench/`` with a ``run.sh`` (``side_by_side/``,
-``prepared_daqp/``) compare two checkouts of the code (one before a change,
+``prepared_daqp/``, ``default_test/``) compare two checkouts of the code (one before a change,
 in its own worktree and environment, and one after), which one checkout
 cannot regenerate: each ``run.sh`` takes both and says how.
 """

@@ -2,8 +2,8 @@
 # The act-latency changes of this stop, measured side by side on one machine: the code before them
 # (commit 2c0090d, in its own worktree and virtual environment) and after, interleaved round by round
 # in one session, then summarised (summary.py: the median over the rounds of each figure).
-# OUT=folder writes a later side-by-side elsewhere (results/bench/default_test: the default test of the
-# tube-prefix layer, 3e950a7 against 6a2a806).
+# OUT=folder writes a later side-by-side elsewhere (results/bench/default_test/run.sh: the default test of
+# the tube-prefix layer, 3e950a7 against 6a2a806).
 # usage: [OUT=folder] run.sh BEFORE_VENV BEFORE_TREE AFTER_VENV AFTER_TREE [ROUNDS]
 set -e
 here=$(cd "$(dirname "$0")" && pwd)
