@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import inspect
 import subprocess
 import sys
 import tempfile
@@ -28,6 +29,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import yaml
+
+from rkmpc_bench.controllers.registry import resolve_controller
+from rkmpc_bench.controllers.rkmpc import RobustKoopmanMPC
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -56,12 +60,19 @@ NOT_COMPARED = ("run_id", "point_id", "env", "excess_violation", "cost_regret") 
 
 
 def touched(controllers: list, defaults: dict) -> list:
-    """The controller entries whose behaviour the default ``nominal_test_steps`` can change."""
+    """The controller entries whose behaviour the default ``nominal_test_steps`` can change.
+
+    Those of the ``rkmpc`` family (a :class:`RobustKoopmanMPC`, registered or ``module:Class``) that run the
+    calibrated tube, the config's or else their class's own default, and do not set the test themselves.
+    """
     out = []
     for c in controllers:
+        cls = resolve_controller(c["name"])
+        if not issubclass(cls, RobustKoopmanMPC):
+            continue
         params = {**defaults, **(c.get("params") or {})}
-        tube = params.get("tube", "lipschitz" if c["name"] == "rkmpc-qp" else "conformal")
-        if c["name"] in ("rkmpc", "rkmpc-qp") and tube == "conformal" and "nominal_test_steps" not in params:
+        tube = params.get("tube", inspect.signature(cls.__init__).parameters["tube"].default)
+        if tube == "conformal" and "nominal_test_steps" not in params:
             out.append(c)
     return out
 
