@@ -820,9 +820,9 @@ class RobustKoopmanMPC(KoopmanMPC):
             self._set_hessian(pred)
         task = self.task_
         rows = task.P @ self.model_.C_ if task.P.shape[0] else np.zeros((1, A.shape[0]))
-        if self.nominal_test_steps == "auto" and self.tube == "conformal":
-            self.test_steps_ = response_delays(A, B, rows, self.horizon)
         if self.tube == "conformal":
+            if self.nominal_test_steps == "auto":   # the tube-prefix layer's test follows the model (_test_steps)
+                self.test_steps_ = response_delays(A, B, rows, self.horizon)
             # the response and incremental shapes follow the refitted model; the empirical one is fixed at fit
             self.calibrated_tube_.refresh(A, self.model_.E_, rows)
             self._set_conformal_backoff()   # no layer holds the Lipschitz tube: its coefficients are not needed
